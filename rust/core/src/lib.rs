@@ -1,0 +1,10 @@
+//! spanbo-core: the flow solver of spanbo.
+//!
+//! A 3-D incompressible Navier-Stokes solver for a zero-thickness plate, with the
+//! immersed-boundary method in discrete stream-function form (see the project's
+//! METHOD.md, section 2). Pure Rust: no Python, no file I/O, no printing.
+
+/// Version of the core crate.
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");
+
+pub mod grid;
