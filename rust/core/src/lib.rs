@@ -8,3 +8,7 @@
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");
 
 pub mod grid;
+pub mod delta;
+pub mod body;
+pub mod ib;
+pub mod forces;

@@ -1,0 +1,881 @@
+//! The immersed boundary: interpolation `E`, spreading `H` and the implicit force system.
+//!
+//! # Spaces and layouts
+//! * Face vectors (`q`, fluxes = velocity x primal face area) concatenate the three face
+//!   components `c = 0, 1, 2`, each in the grid layout of [`Grid::face_shape`]`(c)`
+//!   (`i + n0 * (j + n1 * k)`); [`face_offsets`] gives where each component starts.
+//! * Lagrangian vectors (velocities `U`, forces `f`) are component-major: entry
+//!   `c * N + l` is component `c` at point `l` of the body (`N` points).
+//!
+//! # Operators
+//! With `phi` the 1-D kernel, `h_d` the (uniform) grid spacing along `d` at the point and
+//! `A_f` the primal area of face `f` (component `c`, position `x_f`):
+//!
+//! ```text
+//! E[(c,l), f] = prod_d phi((x_f,d - X_l,d) / h_d) / A_f          (velocity at X_l from fluxes)
+//! H           = E^T W,   W = diag(w_l),   w_l = dA_l * h            (Lagrangian volume weight)
+//! ```
+//!
+//! so `E` interpolates the velocity `q_f / A_f` with the dimensionless tensor-product
+//! kernel, and `(H f)_f = l*_f * sum_l delta_h(x_f - X_l) f_l w_l` with `l*_f` the dual edge
+//! length through `f` and `delta_h = prod phi / (A_f l*_f)` (`= prod phi / h^3` in the uniform
+//! box): `H f` is the body force integrated along the dual edge, i.e. it lives where the
+//! `*2`-weighted (dual-circulation) momentum equation lives, the space `C^T` acts on.
+//! The exact adjoint relation, tested to round-off, is
+//!
+//! ```text
+//! <E q, f>_W = sum_l w_l sum_c (E q)_(c,l) f_(c,l) = sum_f q_f (H f)_f = <q, H f>,
+//! ```
+//!
+//! both sides being the discrete power `integral u . f dV`.
+//!
+//! # The force system
+//! The fluid side provides `K = C^T A C` (symmetric positive definite on interior edges,
+//! gauge included) through [`StreamOperator`]. A step with the implicit boundary force reads
+//!
+//! ```text
+//! K s* = C^T r                                   provisional stream function
+//! Q f  = U_b - E q*,   Q = E C K^-1 C^T H         q* = C s* + q_inf, the provisional flux
+//! s    = s* + K^-1 C^T H f                        so that E (C s + q_inf) = U_b
+//! ```
+//!
+//! where `r` is the right-hand side of the `*2`-weighted momentum equation per unit time
+//! (so that `K` contains `*2 / dt`), to which `H f` is added. `f` is then the force per unit
+//! mass the body exerts on the fluid (an acceleration density); the force of the fluid on the
+//! body is `-rho sum_l w_l f_l` ([`crate::forces::body_force`]).
+//!
+//! `Q = S W` with `S = E C K^-1 C^T E^T` symmetric positive definite (when `E C` has full
+//! row rank). [`IbSystem`] stores the Cholesky factor of `S`; a solve is
+//! `f = W^-1 S^-1 b`. The product `g = W f = S^-1 b` (what is spread, and what sums to the
+//! force) does not depend on the choice of surface weights.
+
+use crate::body::Body;
+use crate::delta::Kernel;
+use crate::grid::{count, lin, Grid};
+use faer::linalg::triangular_solve::{
+    solve_lower_triangular_in_place, solve_upper_triangular_in_place,
+};
+use faer::{Mat, MatMut, Par};
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// What the fluid solver provides to build the force system.
+///
+/// Edge vectors are the interior-edge unknowns of the stream function in the fluid side's
+/// layout; face vectors use the layout of this module (see [`face_offsets`]).
+pub trait StreamOperator: Sync {
+    /// Number of interior-edge unknowns.
+    fn n_edges(&self) -> usize;
+    /// Number of faces (all components).
+    fn n_faces(&self) -> usize;
+    /// `q = C s` (overwrites `q`).
+    fn curl(&self, s: &[f64], q: &mut [f64]);
+    /// `s = C^T q` (overwrites `s`).
+    fn curl_t(&self, q: &[f64], s: &mut [f64]);
+    /// Solves `K X = B` in place; the columns of `rhs` are edge vectors.
+    fn solve_k_batch(&self, rhs: MatMut<'_, f64>);
+    /// A hash of everything `K` depends on (grid, time step, viscosity, scheme), used in
+    /// the cache key of the factorised force system.
+    fn fingerprint(&self) -> u64;
+}
+
+/// Typed errors of the immersed-boundary module.
+#[derive(Clone, Debug, PartialEq)]
+pub enum IbError {
+    /// The kernel support of a point leaves the uniform part of the grid (or the domain).
+    SupportOutsideUniformBox {
+        point: usize,
+        axis: usize,
+        position: f64,
+    },
+    /// The body's point spacing and the grid spacing differ too much for a well-posed
+    /// force system (ratio allowed: 0.5 to 2).
+    SpacingMismatch {
+        body_spacing: f64,
+        grid_spacing: f64,
+    },
+    /// A vector or matrix has the wrong size.
+    DimensionMismatch {
+        what: &'static str,
+        expected: usize,
+        got: usize,
+    },
+    /// The force system is not numerically positive definite (Cholesky failed at `pivot`).
+    NotPositiveDefinite { pivot: usize },
+    /// The force system contains non-finite values.
+    NonFinite,
+    /// A cached factor was made for another grid, body, kernel or operator.
+    KeyMismatch { expected: String, got: String },
+    /// A cached factor's data is malformed.
+    BadFactorData(&'static str),
+}
+
+impl std::fmt::Display for IbError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            IbError::SupportOutsideUniformBox {
+                point,
+                axis,
+                position,
+            } => write!(
+                f,
+                "delta support of Lagrangian point {point} (coordinate {position} on axis {axis}) \
+                 leaves the uniform grid box: enlarge the box"
+            ),
+            IbError::SpacingMismatch {
+                body_spacing,
+                grid_spacing,
+            } => write!(
+                f,
+                "body point spacing {body_spacing} does not match grid spacing {grid_spacing}"
+            ),
+            IbError::DimensionMismatch {
+                what,
+                expected,
+                got,
+            } => {
+                write!(f, "{what}: expected size {expected}, got {got}")
+            }
+            IbError::NotPositiveDefinite { pivot } => {
+                write!(
+                    f,
+                    "immersed-boundary force system not positive definite (pivot {pivot})"
+                )
+            }
+            IbError::NonFinite => {
+                write!(f, "immersed-boundary force system has non-finite entries")
+            }
+            IbError::KeyMismatch { expected, got } => {
+                write!(f, "cached force factor key {got} does not match {expected}")
+            }
+            IbError::BadFactorData(why) => write!(f, "cached force factor is malformed: {why}"),
+        }
+    }
+}
+
+impl std::error::Error for IbError {}
+
+/// Start of each face component in a face vector, and the total: `[0, n_0, n_0 + n_1, n]`.
+pub fn face_offsets(grid: &Grid) -> [usize; 4] {
+    let n: [usize; 3] = [0, 1, 2].map(|c| count(grid.face_shape(c)));
+    [0, n[0], n[0] + n[1], n[0] + n[1] + n[2]]
+}
+
+/// FNV-1a 64-bit hash, stable across platforms and versions (cache keys).
+#[derive(Clone, Copy, Debug)]
+pub struct Fnv64(u64);
+
+impl Default for Fnv64 {
+    fn default() -> Self {
+        Fnv64(0xcbf2_9ce4_8422_2325)
+    }
+}
+
+impl Fnv64 {
+    pub fn new() -> Self {
+        Self::default()
+    }
+    pub fn write_u64(&mut self, v: u64) {
+        for b in v.to_le_bytes() {
+            self.0 ^= b as u64;
+            self.0 = self.0.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+    pub fn write_f64(&mut self, v: f64) {
+        self.write_u64(v.to_bits());
+    }
+    pub fn write_str(&mut self, s: &str) {
+        self.write_u64(s.len() as u64);
+        for b in s.bytes() {
+            self.0 ^= b as u64;
+            self.0 = self.0.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+    pub fn finish(&self) -> u64 {
+        self.0
+    }
+}
+
+/// Hash of the grid's node coordinates.
+pub fn grid_fingerprint(grid: &Grid) -> u64 {
+    let mut h = Fnv64::new();
+    for a in &grid.axes {
+        h.write_u64(a.nodes.len() as u64);
+        for &x in &a.nodes {
+            h.write_f64(x);
+        }
+    }
+    h.finish()
+}
+
+/// Hash of the body's points and weights.
+pub fn body_fingerprint(body: &Body) -> u64 {
+    let mut h = Fnv64::new();
+    h.write_u64(body.n_points() as u64);
+    for (p, w) in body.points.iter().zip(&body.area_weights) {
+        p.iter().for_each(|&x| h.write_f64(x));
+        h.write_f64(*w);
+    }
+    h.finish()
+}
+
+/// Version of the factor layout and of the force-system definition (part of the key).
+pub const FACTOR_FORMAT: u64 = 1;
+
+/// Cache key of a factorised force system.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct IbKey {
+    pub grid: u64,
+    pub body: u64,
+    pub kernel: u64,
+    pub operator: u64,
+    pub format: u64,
+}
+
+impl IbKey {
+    pub fn new(grid: &Grid, body: &Body, kernel: Kernel, operator_fingerprint: u64) -> IbKey {
+        IbKey {
+            grid: grid_fingerprint(grid),
+            body: body_fingerprint(body),
+            kernel: kernel.id(),
+            operator: operator_fingerprint,
+            format: FACTOR_FORMAT,
+        }
+    }
+    /// A file-name-safe hexadecimal form.
+    pub fn to_hex(&self) -> String {
+        let mut h = Fnv64::new();
+        for v in [
+            self.grid,
+            self.body,
+            self.kernel,
+            self.operator,
+            self.format,
+        ] {
+            h.write_u64(v);
+        }
+        format!(
+            "ib{}-{:016x}-{:016x}-{:x}-{:016x}-{:016x}",
+            self.format,
+            self.grid,
+            self.body,
+            self.kernel,
+            self.operator,
+            h.finish()
+        )
+    }
+}
+
+/// A raw pointer that may be shared between threads writing disjoint entries.
+#[derive(Clone, Copy)]
+struct SharedMut(*mut f64);
+unsafe impl Send for SharedMut {}
+unsafe impl Sync for SharedMut {}
+impl SharedMut {
+    /// The pointer (a method, so that closures capture the whole `Sync` wrapper).
+    fn get(self) -> *mut f64 {
+        self.0
+    }
+}
+
+/// Sparse interpolation `E` and spreading `H = E^T W` for one body on one grid.
+#[derive(Clone, Debug)]
+pub struct Interpolation {
+    n_points: usize,
+    n_faces: usize,
+    kernel: Kernel,
+    /// Grid spacing at the body.
+    h: f64,
+    /// CSR of `E`: rows `c * N + l`, columns = faces (ascending within a row).
+    row_ptr: Vec<usize>,
+    cols: Vec<usize>,
+    vals: Vec<f64>,
+    /// Lagrangian volume weights `w_l = dA_l h`.
+    weights: Vec<f64>,
+    /// CSR of `H = E^T W` over the faces it touches: `t_faces` ascending and unique.
+    t_faces: Vec<usize>,
+    t_ptr: Vec<usize>,
+    t_rows: Vec<usize>,
+    t_vals: Vec<f64>,
+}
+
+/// Smallest squared Cholesky pivot accepted, relative to the largest diagonal entry of `S`.
+const PIVOT_TOL: f64 = 1e-13;
+
+/// Relative tolerance on the uniformity of the grid around the body.
+const UNIFORM_TOL: f64 = 1e-9;
+
+impl Interpolation {
+    /// Builds the stencils. Errors if a kernel support leaves the uniform box or if the
+    /// body's point spacing is far from the grid spacing.
+    pub fn new(grid: &Grid, body: &Body, kernel: Kernel) -> Result<Interpolation, IbError> {
+        let n_points = body.n_points();
+        let offs = face_offsets(grid);
+        let w = kernel.width() as isize;
+        // Kernel scale per point and axis, checking uniformity around the point.
+        let mut scales = vec![[0.0f64; 3]; n_points];
+        for (l, x) in body.points.iter().enumerate() {
+            for d in 0..3 {
+                let nodes = &grid.axes[d].nodes;
+                let n = nodes.len() - 1;
+                let cell = nodes.partition_point(|&v| v <= x[d]) as isize - 1;
+                let err = IbError::SupportOutsideUniformBox {
+                    point: l,
+                    axis: d,
+                    position: x[d],
+                };
+                let (lo, hi) = (cell - w - 1, cell + w + 1);
+                if cell < 0 || lo < 1 || hi > n as isize - 2 {
+                    return Err(err);
+                }
+                let hd = nodes[cell as usize + 1] - nodes[cell as usize];
+                for i in lo..=hi {
+                    let wi = nodes[i as usize + 1] - nodes[i as usize];
+                    if (wi - hd).abs() > UNIFORM_TOL * hd {
+                        return Err(err);
+                    }
+                }
+                scales[l][d] = hd;
+            }
+        }
+        let hmean = if n_points > 0 {
+            scales
+                .iter()
+                .map(|s| (s[0] * s[1] * s[2]).cbrt())
+                .sum::<f64>()
+                / n_points as f64
+        } else {
+            body.h
+        };
+        let (dc, ds) = body.spacing();
+        for sp in [dc, ds] {
+            if !(0.5 * hmean..=2.0 * hmean).contains(&sp) {
+                return Err(IbError::SpacingMismatch {
+                    body_spacing: sp,
+                    grid_spacing: hmean,
+                });
+            }
+        }
+        // Rows of E, built in parallel per (component, point).
+        let rows: Vec<(Vec<usize>, Vec<f64>)> = (0..3 * n_points)
+            .into_par_iter()
+            .map(|r| {
+                let (c, l) = (r / n_points, r % n_points);
+                let x = body.points[l];
+                let hs = scales[l];
+                let shape = grid.face_shape(c);
+                let mut lists: [Vec<(usize, f64)>; 3] = Default::default();
+                for d in 0..3 {
+                    let ax = &grid.axes[d];
+                    let cell = ax.nodes.partition_point(|&v| v <= x[d]) as isize - 1;
+                    for i in (cell - w - 1)..=(cell + w + 1) {
+                        let i = i as usize;
+                        let xf = if d == c { ax.nodes[i] } else { ax.center(i) };
+                        let p = kernel.phi((xf - x[d]) / hs[d]);
+                        if p != 0.0 {
+                            lists[d].push((i, p));
+                        }
+                    }
+                }
+                let mut cols = Vec::with_capacity(lists[0].len() * lists[1].len() * lists[2].len());
+                let mut vals = Vec::with_capacity(cols.capacity());
+                for &(k, pk) in &lists[2] {
+                    for &(j, pj) in &lists[1] {
+                        for &(i, pi) in &lists[0] {
+                            cols.push(offs[c] + lin(shape, i, j, k));
+                            vals.push(pi * pj * pk / grid.face_area(c, [i, j, k]));
+                        }
+                    }
+                }
+                (cols, vals)
+            })
+            .collect();
+        let mut row_ptr = Vec::with_capacity(3 * n_points + 1);
+        row_ptr.push(0);
+        let nnz: usize = rows.iter().map(|r| r.0.len()).sum();
+        let mut cols = Vec::with_capacity(nnz);
+        let mut vals = Vec::with_capacity(nnz);
+        for (c, v) in rows {
+            cols.extend(c);
+            vals.extend(v);
+            row_ptr.push(cols.len());
+        }
+        let weights: Vec<f64> = (0..n_points)
+            .map(|l| body.area_weights[l] * (scales[l][0] * scales[l][1] * scales[l][2]).cbrt())
+            .collect();
+        // Transpose with the weights folded in: H = E^T W.
+        let mut trip: Vec<(usize, usize, f64)> = Vec::with_capacity(nnz);
+        for r in 0..3 * n_points {
+            let wl = weights[r % n_points];
+            for e in row_ptr[r]..row_ptr[r + 1] {
+                trip.push((cols[e], r, vals[e] * wl));
+            }
+        }
+        trip.par_sort_unstable_by_key(|t| (t.0, t.1));
+        let mut t_faces = Vec::new();
+        let mut t_ptr = vec![0];
+        let mut t_rows = Vec::with_capacity(nnz);
+        let mut t_vals = Vec::with_capacity(nnz);
+        for (e, &(f, r, v)) in trip.iter().enumerate() {
+            if e > 0 && trip[e - 1].0 != f {
+                t_ptr.push(t_rows.len());
+            }
+            if e == 0 || trip[e - 1].0 != f {
+                t_faces.push(f);
+            }
+            t_rows.push(r);
+            t_vals.push(v);
+        }
+        t_ptr.push(t_rows.len());
+        if t_faces.is_empty() {
+            t_ptr = vec![0];
+        }
+        Ok(Interpolation {
+            n_points,
+            n_faces: offs[3],
+            kernel,
+            h: hmean,
+            row_ptr,
+            cols,
+            vals,
+            weights,
+            t_faces,
+            t_ptr,
+            t_rows,
+            t_vals,
+        })
+    }
+
+    /// Number of Lagrangian points `N`.
+    pub fn n_points(&self) -> usize {
+        self.n_points
+    }
+    /// Number of Lagrangian unknowns `3 N`.
+    pub fn n_dof(&self) -> usize {
+        3 * self.n_points
+    }
+    /// Length of a face vector.
+    pub fn n_faces(&self) -> usize {
+        self.n_faces
+    }
+    /// The kernel.
+    pub fn kernel(&self) -> Kernel {
+        self.kernel
+    }
+    /// Grid spacing at the body.
+    pub fn h(&self) -> f64 {
+        self.h
+    }
+    /// Lagrangian volume weights `w_l = dA_l h` (length `N`).
+    pub fn weights(&self) -> &[f64] {
+        &self.weights
+    }
+    /// Stored entries of `E`.
+    pub fn nnz(&self) -> usize {
+        self.vals.len()
+    }
+    /// Faces touched by the stencils, ascending.
+    pub fn support_faces(&self) -> &[usize] {
+        &self.t_faces
+    }
+    /// Row `r` of `E` as (face indices, weights).
+    pub fn row(&self, r: usize) -> (&[usize], &[f64]) {
+        let (a, b) = (self.row_ptr[r], self.row_ptr[r + 1]);
+        (&self.cols[a..b], &self.vals[a..b])
+    }
+
+    /// `u = E q`: velocities at the points (length `3 N`) from face fluxes `q`.
+    pub fn interpolate(&self, q: &[f64], u: &mut [f64]) {
+        assert_eq!(q.len(), self.n_faces, "interpolate: face vector length");
+        assert_eq!(
+            u.len(),
+            3 * self.n_points,
+            "interpolate: Lagrangian vector length"
+        );
+        u.par_iter_mut()
+            .enumerate()
+            .with_min_len(64)
+            .for_each(|(r, ur)| {
+                let (a, b) = (self.row_ptr[r], self.row_ptr[r + 1]);
+                *ur = self.cols[a..b]
+                    .iter()
+                    .zip(&self.vals[a..b])
+                    .map(|(&f, &v)| v * q[f])
+                    .sum();
+            });
+    }
+
+    /// `q += H f` (only the support faces are touched).
+    pub fn spread_add(&self, f: &[f64], q: &mut [f64]) {
+        assert_eq!(q.len(), self.n_faces, "spread: face vector length");
+        assert_eq!(
+            f.len(),
+            3 * self.n_points,
+            "spread: Lagrangian vector length"
+        );
+        let out = SharedMut(q.as_mut_ptr());
+        self.t_faces
+            .par_iter()
+            .enumerate()
+            .with_min_len(256)
+            .for_each(|(e, &face)| {
+                let (a, b) = (self.t_ptr[e], self.t_ptr[e + 1]);
+                let s: f64 = self.t_rows[a..b]
+                    .iter()
+                    .zip(&self.t_vals[a..b])
+                    .map(|(&r, &v)| v * f[r])
+                    .sum();
+                // SAFETY: `t_faces` holds unique indices below `q.len()` (built from sorted,
+                // grouped face indices of the stencils), so each entry is written by exactly
+                // one iteration, and `q` is exclusively borrowed for the whole call.
+                unsafe { *out.get().add(face) += s };
+            });
+    }
+
+    /// `q = H f` (overwrites the whole face vector).
+    pub fn spread(&self, f: &[f64], q: &mut [f64]) {
+        q.par_iter_mut().with_min_len(4096).for_each(|v| *v = 0.0);
+        self.spread_add(f, q);
+    }
+}
+
+/// Parameters of the force-system build.
+#[derive(Clone, Copy, Debug)]
+pub struct IbParams {
+    /// Largest number of right-hand sides per batch of `K` solves.
+    pub max_batch: usize,
+    /// Memory allowed for a batch of edge vectors, in bytes (bounds the batch size).
+    pub max_batch_bytes: usize,
+    /// Parallelism of the Cholesky factorisation and of the force solves.
+    pub par: Par,
+}
+
+impl Default for IbParams {
+    fn default() -> Self {
+        IbParams {
+            max_batch: 128,
+            max_batch_bytes: 256 << 20,
+            par: Par::rayon(0),
+        }
+    }
+}
+
+/// What the build did.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct IbBuildInfo {
+    /// Size of the force system `3 N`.
+    pub n_dof: usize,
+    /// Right-hand sides per batch of `K` solves.
+    pub batch: usize,
+    /// Seconds spent forming `S = E C K^-1 C^T E^T`.
+    pub assemble_s: f64,
+    /// Seconds spent in the Cholesky factorisation.
+    pub factor_s: f64,
+    /// `max |S_ij - S_ji| / max |S_ii|` before symmetrisation.
+    pub asymmetry: f64,
+    /// `(max L_ii / min L_ii)^2`, a lower bound of the condition number of `S`.
+    pub cond_lower_bound: f64,
+}
+
+/// The factorised implicit force system of one body on one grid with one operator `K`.
+pub struct IbSystem {
+    interp: Interpolation,
+    /// Lower Cholesky factor of `S` (strict upper part zero).
+    l: Mat<f64>,
+    key: IbKey,
+    info: IbBuildInfo,
+    par: Par,
+}
+
+impl IbSystem {
+    /// Builds and factorises the force system with default parameters.
+    pub fn build(
+        grid: &Grid,
+        body: &Body,
+        kernel: Kernel,
+        op: &dyn StreamOperator,
+    ) -> Result<IbSystem, IbError> {
+        Self::build_with(grid, body, kernel, op, &IbParams::default())
+    }
+
+    /// Builds `S = E C K^-1 C^T E^T` column by column with batched `K` solves, then
+    /// factorises it. `Q = S W`; see the module documentation.
+    pub fn build_with(
+        grid: &Grid,
+        body: &Body,
+        kernel: Kernel,
+        op: &dyn StreamOperator,
+        params: &IbParams,
+    ) -> Result<IbSystem, IbError> {
+        let interp = Interpolation::new(grid, body, kernel)?;
+        let (nf, ne, n) = (interp.n_faces(), op.n_edges(), interp.n_dof());
+        if op.n_faces() != nf {
+            return Err(IbError::DimensionMismatch {
+                what: "operator faces",
+                expected: nf,
+                got: op.n_faces(),
+            });
+        }
+        let t0 = Instant::now();
+        let batch = (params.max_batch_bytes / (8 * ne.max(1)))
+            .clamp(1, params.max_batch.max(1))
+            .min(n.max(1));
+        let groups = rayon::current_num_threads().clamp(1, batch);
+        let mut face_bufs = vec![vec![0.0f64; nf]; groups];
+        let mut edge_buf = vec![0.0f64; ne * batch];
+        let mut out_buf = vec![0.0f64; n * batch];
+        let mut s = Mat::<f64>::zeros(n, n);
+        let mut j0 = 0;
+        while j0 < n {
+            let m = batch.min(n - j0);
+            let per = m.div_ceil(groups);
+            // B = C^T E^T e_j for the batch's columns.
+            edge_buf[..ne * m]
+                .par_chunks_mut(ne * per)
+                .zip(face_bufs.par_iter_mut())
+                .enumerate()
+                .for_each(|(g, (cols, fb))| {
+                    for (jj, col) in cols.chunks_mut(ne).enumerate() {
+                        let (fi, fv) = interp.row(j0 + g * per + jj);
+                        fi.iter().zip(fv).for_each(|(&f, &v)| fb[f] = v);
+                        op.curl_t(fb, col);
+                        fi.iter().for_each(|&f| fb[f] = 0.0);
+                    }
+                });
+            op.solve_k_batch(MatMut::from_column_major_slice_mut(
+                &mut edge_buf[..ne * m],
+                ne,
+                m,
+            ));
+            // Columns of S: E C K^-1 B.
+            out_buf[..n * m]
+                .par_chunks_mut(n * per)
+                .zip(edge_buf[..ne * m].par_chunks(ne * per))
+                .zip(face_bufs.par_iter_mut())
+                .for_each(|((outs, xs), fb)| {
+                    for (out, x) in outs.chunks_mut(n).zip(xs.chunks(ne)) {
+                        op.curl(x, fb);
+                        for (r, o) in out.iter_mut().enumerate() {
+                            let (fi, fv) = interp.row(r);
+                            *o = fi.iter().zip(fv).map(|(&f, &v)| v * fb[f]).sum();
+                        }
+                    }
+                    // The first phase relies on zeroed face buffers.
+                    fb.iter_mut().for_each(|v| *v = 0.0);
+                });
+            for jj in 0..m {
+                s.col_mut(j0 + jj)
+                    .try_as_col_major_mut()
+                    .unwrap()
+                    .as_slice_mut()
+                    .copy_from_slice(&out_buf[jj * n..(jj + 1) * n]);
+            }
+            j0 += m;
+        }
+        drop((face_bufs, edge_buf, out_buf));
+        let assemble_s = t0.elapsed().as_secs_f64();
+        let key = IbKey::new(grid, body, kernel, op.fingerprint());
+        let mut sys = Self::factorise(interp, s, key, params.par)?;
+        sys.info.batch = batch;
+        sys.info.assemble_s = assemble_s;
+        Ok(sys)
+    }
+
+    /// Symmetrises and factorises `S` in place.
+    fn factorise(
+        interp: Interpolation,
+        mut s: Mat<f64>,
+        key: IbKey,
+        par: Par,
+    ) -> Result<IbSystem, IbError> {
+        let n = s.nrows();
+        let t0 = Instant::now();
+        let mut diag_max = 0.0f64;
+        let mut asym = 0.0f64;
+        for j in 0..n {
+            diag_max = diag_max.max(s[(j, j)].abs());
+            for i in j + 1..n {
+                let (a, b) = (s[(i, j)], s[(j, i)]);
+                if !(a.is_finite() && b.is_finite()) {
+                    return Err(IbError::NonFinite);
+                }
+                asym = asym.max((a - b).abs());
+                s[(i, j)] = 0.5 * (a + b);
+                s[(j, i)] = 0.0;
+            }
+        }
+        if !diag_max.is_finite() {
+            return Err(IbError::NonFinite);
+        }
+        let req = faer::linalg::cholesky::llt::factor::cholesky_in_place_scratch::<f64>(
+            n,
+            par,
+            Default::default(),
+        );
+        let mut mem = faer::dyn_stack::MemBuffer::new(req);
+        faer::linalg::cholesky::llt::factor::cholesky_in_place(
+            s.as_mut(),
+            Default::default(),
+            par,
+            faer::dyn_stack::MemStack::new(&mut mem),
+            Default::default(),
+        )
+        .map_err(|e| match e {
+            faer::linalg::cholesky::llt::factor::LltError::NonPositivePivot { index } => {
+                IbError::NotPositiveDefinite { pivot: index }
+            }
+        })?;
+        for j in 0..n {
+            for i in 0..j {
+                s[(i, j)] = 0.0;
+            }
+        }
+        let (mut dmin, mut dmax) = (f64::INFINITY, 0.0f64);
+        for j in 0..n {
+            let d = s[(j, j)];
+            // A pivot at round-off level means S is numerically singular (E C rank deficient).
+            if d.is_nan() || d * d <= PIVOT_TOL * diag_max {
+                return Err(IbError::NotPositiveDefinite { pivot: j });
+            }
+            dmin = dmin.min(d);
+            dmax = dmax.max(d);
+        }
+        let info = IbBuildInfo {
+            n_dof: n,
+            batch: 0,
+            assemble_s: 0.0,
+            factor_s: t0.elapsed().as_secs_f64(),
+            asymmetry: if diag_max > 0.0 { asym / diag_max } else { 0.0 },
+            cond_lower_bound: if n > 0 { (dmax / dmin).powi(2) } else { 1.0 },
+        };
+        Ok(IbSystem {
+            interp,
+            l: s,
+            key,
+            info,
+            par,
+        })
+    }
+
+    /// Solves `Q f = rhs_slip` (`rhs_slip = U_b - E q*`, length `3 N`); `f` is the force per
+    /// unit mass on the fluid at the points. Does not allocate.
+    pub fn solve_forces(&self, rhs_slip: &[f64], f: &mut [f64]) {
+        let n = self.l.nrows();
+        assert_eq!(rhs_slip.len(), n, "solve_forces: right-hand side length");
+        assert_eq!(f.len(), n, "solve_forces: force length");
+        f.copy_from_slice(rhs_slip);
+        {
+            let mut x = MatMut::from_column_major_slice_mut(f, n, 1);
+            solve_lower_triangular_in_place(self.l.as_ref(), x.as_mut(), self.par);
+            solve_upper_triangular_in_place(self.l.as_ref().transpose(), x.as_mut(), self.par);
+        }
+        let np = self.interp.n_points();
+        for (r, v) in f.iter_mut().enumerate() {
+            *v /= self.interp.weights[r % np];
+        }
+    }
+
+    /// The interpolation and spreading operators.
+    pub fn interpolation(&self) -> &Interpolation {
+        &self.interp
+    }
+    /// The cache key.
+    pub fn key(&self) -> IbKey {
+        self.key
+    }
+    /// What the build did.
+    pub fn info(&self) -> IbBuildInfo {
+        self.info
+    }
+    /// Size of the force system `3 N`.
+    pub fn n_dof(&self) -> usize {
+        self.l.nrows()
+    }
+    /// Applies the factorised `S = L L^T` to `x` (a check of the factor: `Q f = S (W f)`).
+    pub fn apply_s(&self, x: &[f64], y: &mut [f64]) {
+        let n = self.l.nrows();
+        let col = |j: usize| &self.l.col(j).try_as_col_major().unwrap().as_slice()[j..];
+        let t: Vec<f64> = (0..n)
+            .map(|j| col(j).iter().zip(&x[j..]).map(|(a, b)| a * b).sum())
+            .collect();
+        y.iter_mut().for_each(|v| *v = 0.0);
+        for (j, tj) in t.iter().enumerate() {
+            y[j..]
+                .iter_mut()
+                .zip(col(j))
+                .for_each(|(yi, lij)| *yi += lij * tj);
+        }
+    }
+
+    /// The factor as a flat vector: `[FACTOR_FORMAT, n, L packed by columns (lower part)]`,
+    /// `n (n + 1) / 2` factor entries. Store it with [`IbSystem::key`]'s [`IbKey::to_hex`].
+    pub fn factor_data(&self) -> Vec<f64> {
+        let n = self.l.nrows();
+        let mut v = Vec::with_capacity(2 + n * (n + 1) / 2);
+        v.push(FACTOR_FORMAT as f64);
+        v.push(n as f64);
+        for j in 0..n {
+            v.extend_from_slice(&self.l.col(j).try_as_col_major().unwrap().as_slice()[j..]);
+        }
+        v
+    }
+
+    /// Rebuilds a system from [`IbSystem::factor_data`]. `key` is the key the data was
+    /// stored under; it must equal the key of (`grid`, `body`, `kernel`,
+    /// `operator_fingerprint`).
+    pub fn from_factor(
+        grid: &Grid,
+        body: &Body,
+        kernel: Kernel,
+        operator_fingerprint: u64,
+        key: &IbKey,
+        data: &[f64],
+    ) -> Result<IbSystem, IbError> {
+        let want = IbKey::new(grid, body, kernel, operator_fingerprint);
+        if want != *key {
+            return Err(IbError::KeyMismatch {
+                expected: want.to_hex(),
+                got: key.to_hex(),
+            });
+        }
+        let interp = Interpolation::new(grid, body, kernel)?;
+        let n = interp.n_dof();
+        if data.len() < 2 || data[0] != FACTOR_FORMAT as f64 {
+            return Err(IbError::BadFactorData("format header"));
+        }
+        if data[1] != n as f64 {
+            return Err(IbError::BadFactorData("size does not match the body"));
+        }
+        if data.len() != 2 + n * (n + 1) / 2 {
+            return Err(IbError::BadFactorData("length"));
+        }
+        let mut l = Mat::<f64>::zeros(n, n);
+        let mut p = 2;
+        let (mut dmin, mut dmax) = (f64::INFINITY, 0.0f64);
+        for j in 0..n {
+            let col = &data[p..p + n - j];
+            if col.iter().any(|v| !v.is_finite()) {
+                return Err(IbError::BadFactorData("non-finite entry"));
+            }
+            if col[0] <= 0.0 {
+                return Err(IbError::BadFactorData("non-positive diagonal"));
+            }
+            dmin = dmin.min(col[0]);
+            dmax = dmax.max(col[0]);
+            l.col_mut(j).try_as_col_major_mut().unwrap().as_slice_mut()[j..].copy_from_slice(col);
+            p += n - j;
+        }
+        let info = IbBuildInfo {
+            n_dof: n,
+            cond_lower_bound: if n > 0 { (dmax / dmin).powi(2) } else { 1.0 },
+            ..Default::default()
+        };
+        Ok(IbSystem {
+            interp,
+            l,
+            key: want,
+            info,
+            par: IbParams::default().par,
+        })
+    }
+}
