@@ -1,0 +1,217 @@
+//! The fluid's explicit terms and diagnostics, on top of [`Operators`].
+//!
+//! Fields: the stream function `s` on interior edges; fluxes `q = C s + q_inf` and
+//! face velocities `u_c = q_c / area_c` on faces; the vorticity `omega` on interior
+//! edges (`omega_c = (C^T *2 C s)_c / dual area`, zero on boundary edges).
+//!
+//! Convection is in rotational form, `-(omega x u)` (the gradient `|u|^2 / 2` is
+//! absorbed by the pressure and removed by `C^T`), discretised so that it exchanges
+//! no kinetic energy `sum_faces vol_c u_c N_c`: face velocities reach an edge by a
+//! volume-weighted average across one axis, products return to faces by the adjoint
+//! (plain) average. Both are second order on smoothly stretched grids.
+
+use crate::operators::{scale_block, stencil_add, Operators, Weight, PAR_MIN};
+use crate::params::FringeParams;
+use rayon::prelude::*;
+
+/// `u = qs / area + u_inf`: face velocities from the fluxes `qs = C s`.
+pub fn face_velocity(ops: &Operators, qs: &[f64], u_inf: [f64; 3], u: &mut [f64]) {
+    u.copy_from_slice(qs);
+    ops.scale(&ops.faces, u, Operators::inv_area_weight);
+    for (c, part) in ops.faces.split_mut(u).into_iter().enumerate() {
+        if u_inf[c] != 0.0 {
+            part.par_iter_mut().for_each(|x| *x += u_inf[c]);
+        }
+    }
+}
+
+/// `circ = C^T *2 qs` (circulation around the dual face of every interior edge),
+/// then `omega = circ / dual area` and `w = *1^-1 circ` (vorticity integrated along
+/// the edge). `tmp` is face-sized scratch.
+pub fn vorticity(ops: &Operators, qs: &[f64], tmp: &mut [f64], omega: &mut [f64], w: &mut [f64]) {
+    tmp.copy_from_slice(qs);
+    ops.star2(tmp);
+    ops.curl_t(tmp, omega);
+    w.copy_from_slice(omega);
+    ops.star1_inv(w);
+    ops.scale(&ops.edges, omega, Operators::inv_dual_area_weight);
+}
+
+/// Scratch of the convection kernel.
+#[derive(Clone, Debug)]
+pub struct ConvectionWork {
+    /// `pa[a] = omega_a * <u_{a+1}>`, `pb[a] = omega_a * <u_{a+2}>` on edges `a`.
+    pa: Vec<f64>,
+    pb: Vec<f64>,
+    face: Vec<f64>,
+}
+
+impl ConvectionWork {
+    pub fn new(ops: &Operators) -> ConvectionWork {
+        let fmax = ops.faces.blocks.iter().map(|b| b.len()).max().unwrap();
+        ConvectionWork { pa: vec![0.0; ops.edges.len], pb: vec![0.0; ops.edges.len], face: vec![0.0; fmax] }
+    }
+}
+
+/// `out[e] = omega[e] * <u_f>` on edge component `a`, the face velocity `u_f`
+/// averaged (volume-weighted) across the axis `g` that separates face and edge.
+fn edge_product(ops: &Operators, a: usize, f: usize, omega: &[f64], u: &[f64], face: &mut [f64], out: &mut [f64]) {
+    let g = 3 - a - f;
+    let fb = ops.faces.blocks[f];
+    let eb = ops.edges.blocks[a];
+    let tmp = &mut face[..fb.len()];
+    tmp.copy_from_slice(ops.faces.comp(u, f));
+    let mut w = [ops.weight(Weight::One, 0), ops.weight(Weight::One, 1), ops.weight(Weight::One, 2)];
+    w[g] = ops.weight(Weight::H, g);
+    scale_block(tmp, &fb, w);
+    out.fill(0.0);
+    let mut sh = [0isize; 3];
+    sh[g] = -1;
+    stencil_add(out, &eb, tmp, &fb, sh, 0.5);
+    stencil_add(out, &eb, tmp, &fb, [0, 0, 0], 0.5);
+    let mut w = [ops.weight(Weight::One, 0), ops.weight(Weight::One, 1), ops.weight(Weight::One, 2)];
+    w[g] = ops.weight(Weight::InvHs, g);
+    scale_block(out, &eb, w);
+    let om = ops.edges.comp(omega, a);
+    if out.len() >= PAR_MIN {
+        out.par_iter_mut().zip(om.par_iter()).for_each(|(x, o)| *x *= o);
+    } else {
+        out.iter_mut().zip(om).for_each(|(x, o)| *x *= o);
+    }
+}
+
+/// `n = -(omega x u)` on faces (velocity units). Only faces whose normal node is
+/// interior are meaningful (the others never reach an interior edge through `C^T`).
+pub fn convection(ops: &Operators, omega: &[f64], u: &[f64], work: &mut ConvectionWork, n: &mut [f64]) {
+    let el = ops.edges;
+    {
+        let pa = el.split_mut(&mut work.pa);
+        let pb = el.split_mut(&mut work.pb);
+        for (a, (xa, xb)) in pa.into_iter().zip(pb).enumerate() {
+            edge_product(ops, a, (a + 1) % 3, omega, u, &mut work.face, xa);
+            edge_product(ops, a, (a + 2) % 3, omega, u, &mut work.face, xb);
+        }
+    }
+    // (omega x u)_c = omega_a u_b - omega_b u_a, (c, a, b) cyclic:
+    // omega_a <u_b> = pa[a] (b = a + 1), averaged to face c across b;
+    // omega_b <u_a> = pb[b] (a = b + 2), averaged to face c across a.
+    for (c, out) in ops.faces.split_mut(n).into_iter().enumerate() {
+        let (a, b) = ((c + 1) % 3, (c + 2) % 3);
+        let ob = &ops.faces.blocks[c];
+        out.fill(0.0);
+        let mut eb = [0isize; 3];
+        eb[b] = 1;
+        stencil_add(out, ob, el.comp(&work.pa, a), &el.blocks[a], [0, 0, 0], -0.5);
+        stencil_add(out, ob, el.comp(&work.pa, a), &el.blocks[a], eb, -0.5);
+        let mut ea = [0isize; 3];
+        ea[a] = 1;
+        stencil_add(out, ob, el.comp(&work.pb, b), &el.blocks[b], [0, 0, 0], 0.5);
+        stencil_add(out, ob, el.comp(&work.pb, b), &el.blocks[b], ea, 0.5);
+    }
+}
+
+/// The fringe rates `lambda(x)` at the x-positions of every face component.
+#[derive(Clone, Debug)]
+pub struct Fringe {
+    /// `rate[c][i]`: rate at x-index `i` of face component `c` (nodes for `c = 0`,
+    /// cell centres otherwise).
+    rate: [Vec<f64>; 3],
+}
+
+impl Fringe {
+    pub fn new(ops: &Operators, p: &FringeParams) -> Fringe {
+        let x = &ops.grid.axes[0];
+        let nodes: Vec<f64> = x.nodes.iter().map(|&v| p.rate(v)).collect();
+        let cells: Vec<f64> = x.centers().iter().map(|&v| p.rate(v)).collect();
+        Fringe { rate: [nodes, cells.clone(), cells] }
+    }
+
+    /// `n += -lambda(x) (u - u_inf)` on every face.
+    pub fn add(&self, ops: &Operators, u: &[f64], u_inf: [f64; 3], n: &mut [f64]) {
+        for (c, out) in ops.faces.split_mut(n).into_iter().enumerate() {
+            let b = ops.faces.blocks[c];
+            let uc = ops.faces.comp(u, c);
+            let r = &self.rate[c];
+            let nx = b.shape[0];
+            out.par_chunks_mut(nx).zip(uc.par_chunks(nx)).for_each(|(o, uu)| {
+                for i in 0..nx {
+                    o[i] -= r[i] * (uu[i] - u_inf[c]);
+                }
+            });
+        }
+    }
+
+    /// Largest rate.
+    pub fn max_rate(&self) -> f64 {
+        self.rate.iter().flatten().fold(0.0, |a: f64, &b| a.max(b))
+    }
+}
+
+/// A body force `f(x, t) = g(t) f0(x)` on faces (velocity units per time), e.g. for
+/// manufactured solutions.
+pub struct BodyForce {
+    /// `f0` on all faces.
+    pub field: Vec<f64>,
+    /// `g(t)`.
+    pub factor: Box<dyn Fn(f64) -> f64 + Send + Sync>,
+}
+
+impl BodyForce {
+    /// `n += g(t) f0`.
+    pub fn add(&self, t: f64, n: &mut [f64]) {
+        let g = (self.factor)(t);
+        n.par_iter_mut().zip(self.field.par_iter()).for_each(|(a, b)| *a += g * b);
+    }
+}
+
+/// The CFL number `dt * max over cells of sum_c max(|u_c|) / h_c` (the larger of a
+/// cell's two face velocities per axis).
+pub fn cfl_number(ops: &Operators, u: &[f64], dt: f64) -> f64 {
+    let n = ops.n;
+    let fl = &ops.faces;
+    let (u0, u1, u2) = (fl.comp(u, 0), fl.comp(u, 1), fl.comp(u, 2));
+    let (s0, s1, s2) = (fl.blocks[0].shape, fl.blocks[1].shape, fl.blocks[2].shape);
+    let ih: [Vec<f64>; 3] = std::array::from_fn(|d| ops.widths(d).iter().map(|h| 1.0 / h).collect());
+    let m = (0..n[2])
+        .into_par_iter()
+        .map(|k| {
+            let mut m = 0.0f64;
+            for j in 0..n[1] {
+                let r0 = s0[0] * (j + s0[1] * k);
+                let r1 = s1[0] * (j + s1[1] * k);
+                let r1p = s1[0] * (j + 1 + s1[1] * k);
+                let r2 = s2[0] * (j + s2[1] * k);
+                let r2p = s2[0] * (j + s2[1] * (k + 1));
+                let cy = ih[1][j];
+                let cz = ih[2][k];
+                for i in 0..n[0] {
+                    let a = u0[r0 + i].abs().max(u0[r0 + i + 1].abs()) * ih[0][i];
+                    let b = u1[r1 + i].abs().max(u1[r1p + i].abs()) * cy;
+                    let c = u2[r2 + i].abs().max(u2[r2p + i].abs()) * cz;
+                    let v = a + b + c;
+                    // NaN compares false: propagate it explicitly.
+                    if !(v <= m) {
+                        m = if v.is_nan() { f64::NAN } else { v };
+                        if m.is_nan() {
+                            return m;
+                        }
+                    }
+                }
+            }
+            m
+        })
+        .reduce(|| 0.0, |a, b| if a.is_nan() || b.is_nan() { f64::NAN } else { a.max(b) });
+    m * dt
+}
+
+/// `max |D q| / volume` over cells: the discrete divergence of the velocity.
+pub fn max_divergence(ops: &Operators, q: &[f64], cells: &mut [f64]) -> f64 {
+    ops.div(q, cells);
+    ops.star3(cells);
+    cells.par_iter().map(|x| x.abs()).reduce(|| 0.0, f64::max)
+}
+
+/// True if every entry is finite.
+pub fn all_finite(v: &[f64]) -> bool {
+    v.par_iter().all(|x| x.is_finite())
+}

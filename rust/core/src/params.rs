@@ -1,0 +1,216 @@
+//! Parameters of the fluid solver and the grid presets, with validation.
+
+use crate::error::{require, SolverError};
+use crate::grid::{Axis, AxisParams, Grid};
+use crate::scheme::SchemeKind;
+
+/// The far-field velocity in the plate frame (METHOD.md section 1):
+/// `u_inf(t) = (U, 0, -w_p(t))`, `w_p(t) = 2 A k cos(2 k t)`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FreeStream {
+    /// Forward speed `U`.
+    pub speed: f64,
+    /// Spanwise amplitude `A` (chords).
+    pub amplitude: f64,
+    /// Reduced frequency `k`.
+    pub k: f64,
+}
+
+impl Default for FreeStream {
+    fn default() -> Self {
+        FreeStream { speed: 1.0, amplitude: 0.0, k: 0.0 }
+    }
+}
+
+impl FreeStream {
+    /// The plate's spanwise velocity `w_p(t) = 2 A k cos(2 k t)`.
+    pub fn plate_velocity(&self, t: f64) -> f64 {
+        2.0 * self.amplitude * self.k * (2.0 * self.k * t).cos()
+    }
+    /// `u_inf(t)`.
+    pub fn velocity(&self, t: f64) -> [f64; 3] {
+        [self.speed, 0.0, -self.plate_velocity(t)]
+    }
+    /// Largest `|u_inf(t)|` over time.
+    pub fn max_speed(&self) -> f64 {
+        self.speed.hypot(2.0 * self.amplitude * self.k)
+    }
+}
+
+/// A fringe region before the outflow face: the explicit forcing
+/// `-lambda(x) (u - u_inf)` relaxes the wake to the free stream, with
+/// `lambda(x) = strength * S((x - start) / (full - start))` rising smoothly
+/// (`S` the C-infinity step) from 0 at `start` to `strength` at `full` and beyond.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FringeParams {
+    pub start: f64,
+    pub full: f64,
+    /// Relaxation rate (1 / time).
+    pub strength: f64,
+}
+
+impl FringeParams {
+    /// `lambda(x)`.
+    pub fn rate(&self, x: f64) -> f64 {
+        let r = (x - self.start) / (self.full - self.start);
+        self.strength * smooth_step(r)
+    }
+}
+
+/// The C-infinity step: 0 for `x <= 0`, 1 for `x >= 1`.
+pub fn smooth_step(x: f64) -> f64 {
+    if x <= 0.0 {
+        0.0
+    } else if x >= 1.0 {
+        1.0
+    } else {
+        1.0 / (1.0 + (1.0 / (x - 1.0) + 1.0 / x).exp())
+    }
+}
+
+/// Parameters of the stream-function Navier-Stokes stepper.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FluidParams {
+    /// Kinematic viscosity `nu = U c / Re`.
+    pub nu: f64,
+    /// Time step.
+    pub dt: f64,
+    pub free_stream: FreeStream,
+    pub fringe: Option<FringeParams>,
+    pub scheme: SchemeKind,
+    /// A step whose CFL number exceeds this stops the run.
+    pub cfl_max: f64,
+    /// Check the fields for NaN / inf every step.
+    pub check_finite: bool,
+}
+
+impl Default for FluidParams {
+    fn default() -> Self {
+        FluidParams {
+            nu: 1.0 / 300.0,
+            dt: 0.01,
+            free_stream: FreeStream::default(),
+            fringe: None,
+            scheme: SchemeKind::Ab2Cn,
+            cfl_max: 1.0,
+            check_finite: true,
+        }
+    }
+}
+
+impl FluidParams {
+    /// Rejects parameters the solver cannot run with.
+    pub fn validate(&self) -> Result<(), SolverError> {
+        require(self.dt > 0.0 && self.dt.is_finite(), "dt", self.dt, "must be positive and finite")?;
+        require(self.nu > 0.0 && self.nu.is_finite(), "nu", self.nu, "must be positive and finite")?;
+        require(self.cfl_max > 0.0, "cfl_max", self.cfl_max, "must be positive")?;
+        let fs = self.free_stream;
+        require(fs.speed.is_finite(), "free_stream.speed", fs.speed, "must be finite")?;
+        require(fs.amplitude >= 0.0 && fs.amplitude.is_finite(), "free_stream.amplitude", fs.amplitude, "must be >= 0")?;
+        require(fs.k >= 0.0 && fs.k.is_finite(), "free_stream.k", fs.k, "must be >= 0")?;
+        if let Some(f) = self.fringe {
+            require(f.full > f.start, "fringe.full", f.full, "must exceed fringe.start")?;
+            require(f.strength >= 0.0, "fringe.strength", f.strength, "must be >= 0")?;
+            // The explicit fringe term is stable under AB2 for lambda dt < 1; keep a margin.
+            require(f.strength * self.dt <= 0.5, "fringe.strength * dt", f.strength * self.dt, "must be <= 0.5 (explicit fringe)")?;
+        }
+        Ok(())
+    }
+}
+
+/// The CFL-limited time step `dt = cfl * h_min / u_max`, with `u_max` the largest
+/// velocity expected anywhere (for a plate, a multiple of the largest free-stream speed
+/// of the design space).
+pub fn cfl_dt(grid: &Grid, u_max: f64, cfl: f64) -> f64 {
+    let hmin = grid.axes.iter().flat_map(|a| a.widths()).fold(f64::INFINITY, f64::min);
+    cfl * hmin / u_max
+}
+
+/// Resolution presets of the plate runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Resolution {
+    /// h = 0.08
+    Quick,
+    /// h = 0.04
+    Standard,
+    /// h = 0.02
+    Fine,
+}
+
+impl Resolution {
+    /// Uniform spacing near the plate.
+    pub fn h(&self) -> f64 {
+        match self {
+            Resolution::Quick => 0.08,
+            Resolution::Standard => 0.04,
+            Resolution::Fine => 0.02,
+        }
+    }
+}
+
+/// The computational domain: far-field bounds, the uniform box around the plate and
+/// the stretching outside it (axes x streamwise, y normal, z span; plate centred at
+/// the origin, chord 1, span 2).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DomainParams {
+    pub far_lo: [f64; 3],
+    pub far_hi: [f64; 3],
+    pub box_lo: [f64; 3],
+    pub box_hi: [f64; 3],
+    pub h: f64,
+    /// Geometric growth ratio outside the box.
+    pub ratio: f64,
+    /// Largest cell width.
+    pub max_width: f64,
+}
+
+impl DomainParams {
+    /// The far field of the published AR = 2 runs, about `[-4, 6] x [-5, 5] x [-5, 5]`,
+    /// a uniform box `[-0.6, 1.0] x [-0.36, 0.36] x [-1.16, 1.16]` (holds the plate at
+    /// up to 30 deg with its delta support, and the near wake), growth 1.1 outside.
+    /// At `Standard` this is 90 x 70 x 106 = 0.67 M cells.
+    pub fn preset(res: Resolution) -> DomainParams {
+        let h = res.h();
+        DomainParams {
+            far_lo: [-4.0, -5.0, -5.0],
+            far_hi: [6.0, 5.0, 5.0],
+            box_lo: [-0.6, -0.36, -1.16],
+            box_hi: [1.0, 0.36, 1.16],
+            h,
+            ratio: 1.1,
+            max_width: 0.5,
+        }
+    }
+
+    pub fn validate(&self) -> Result<(), SolverError> {
+        require(self.h > 0.0, "h", self.h, "must be positive")?;
+        require(self.ratio >= 1.0 && self.ratio < 2.0, "ratio", self.ratio, "must be in [1, 2)")?;
+        require(self.max_width >= self.h, "max_width", self.max_width, "must be >= h")?;
+        for d in 0..3 {
+            require(
+                self.far_lo[d] <= self.box_lo[d] && self.box_lo[d] < self.box_hi[d] && self.box_hi[d] <= self.far_hi[d],
+                "box",
+                self.box_lo[d],
+                "need far_lo <= box_lo < box_hi <= far_hi on every axis",
+            )?;
+        }
+        Ok(())
+    }
+
+    /// The stretched grid.
+    pub fn grid(&self) -> Result<Grid, SolverError> {
+        self.validate()?;
+        let axes = std::array::from_fn(|d| {
+            Axis::stretched(&AxisParams {
+                lo: self.far_lo[d],
+                hi: self.far_hi[d],
+                box_lo: self.box_lo[d],
+                box_hi: self.box_hi[d],
+                h: self.h,
+                ratio: self.ratio,
+                max_width: self.max_width,
+            })
+        });
+        Ok(Grid::new(axes))
+    }
+}

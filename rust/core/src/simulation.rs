@@ -1,0 +1,357 @@
+//! The stream-function Navier-Stokes stepper.
+//!
+//! The velocity is `u = C s + u_inf(t)` with `s` on interior edges, so its discrete
+//! divergence `D u` is zero to round-off at all times (`D C = 0`, and the uniform
+//! `u_inf` has zero net flux through every cell). Boundary-tangential edges carry
+//! `s = 0`, so the boundary-normal fluxes are exactly `u_inf(t)`'s (inflow, lateral
+//! and outflow faces); a fringe region before the outflow relaxes the wake to `u_inf`.
+//!
+//! One stage of a [`Scheme`] (see `scheme.rs`), multiplied by `C^T *2` (which removes
+//! the pressure gradient, and the uniform frame acceleration with it, because
+//! `C^T D^T = 0`):
+//!
+//! `K s' = C^T [ *2 (C s / dt - nu alpha C w) + *2 (gamma N + zeta N_prev) ]`,
+//! `K = *1 Delta_1 (1/dt + nu beta Delta_1)` (the Crank-Nicolson stream-function
+//! operator with the Coulomb gauge term), `w = *1^-1 C^T *2 C s`, and
+//! `N = -(omega x u) - lambda(x) (u - u_inf) + f` the explicit terms. `u_inf` drops
+//! out of the linear terms exactly (`C^T *2 q_inf = 0` on interior edges).
+//!
+//! [`Simulation::step`] runs, per stage: (a) [`Simulation::build_rhs`], (b)
+//! `s* = K^-1 rhs`, (c) the [`ForcingSystem`] correction if one is attached (the
+//! immersed boundary: `f` from `Q f = E u* - U_b`, `s = s* - K^-1 C^T H f`), (d) the
+//! update of time and history.
+
+use crate::error::{check_len, SolverError};
+use crate::fdm::{FdmParams, FdmSolver, FdmWorkspace, KCoef, SolveInfo};
+use crate::fluid::{self, BodyForce, ConvectionWork, Fringe};
+use crate::grid::Grid;
+use crate::operators::{Operators, Weight};
+use crate::params::FluidParams;
+use crate::scheme::{Scheme, Stage};
+use rayon::prelude::*;
+use std::sync::Arc;
+
+/// What a [`ForcingSystem`] gets at the end of each stage, after `s* = K^-1 rhs`.
+pub struct Correction<'a> {
+    pub ops: &'a Operators,
+    /// The solver of the stage's operator `K`; use it with `coef`.
+    pub fdm: &'a FdmSolver,
+    /// The stage's `K = *1 Delta_1 (coef.a + coef.b Delta_1)`.
+    pub coef: KCoef,
+    /// Stage index within the step and the number of stages.
+    pub stage: usize,
+    pub stages: usize,
+    /// Step number (0-based) and the time at the end of this stage.
+    pub step: u64,
+    pub time: f64,
+    pub dt: f64,
+    /// `u_inf` at `time` (the velocity is `C s + u_inf`).
+    pub u_inf: [f64; 3],
+    /// On entry `s*`; on return the corrected stream function (interior edges).
+    pub s: &'a mut [f64],
+    /// A workspace for single-right-hand-side solves with `fdm`.
+    pub work: &'a mut FdmWorkspace,
+    /// Interior-edge scratch (free for the forcing system to use).
+    pub scratch: &'a mut [f64],
+}
+
+/// An implicit forcing that corrects the intermediate stream function of every
+/// stage (the immersed boundary). Post-condition of `correct`: `s` is the stage's
+/// final stream function; it must only add elements of the range of `K^-1 C^T`
+/// so that the divergence stays zero.
+pub trait ForcingSystem: Send {
+    fn correct(&mut self, c: Correction<'_>) -> Result<(), SolverError>;
+}
+
+/// Diagnostics of one step.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepInfo {
+    /// Time at the end of the step.
+    pub time: f64,
+    /// CFL number of the velocity at the start of the step.
+    pub cfl: f64,
+    /// Flops of the elliptic solves of the fluid (the forcing system's not included).
+    pub solve_flops: f64,
+}
+
+/// The fluid state and everything needed to advance it.
+pub struct Simulation {
+    pub ops: Operators,
+    fdm: Arc<FdmSolver>,
+    pub params: FluidParams,
+    pub scheme: Scheme,
+    fringe: Option<Fringe>,
+    body_force: Option<BodyForce>,
+    forcing: Option<Box<dyn ForcingSystem>>,
+    // State.
+    s: Vec<f64>,
+    time: f64,
+    step: u64,
+    n_prev: Vec<f64>,
+    has_prev: bool,
+    // Work arrays (faces).
+    qs: Vec<f64>,
+    u: Vec<f64>,
+    n_cur: Vec<f64>,
+    tmpf: Vec<f64>,
+    // Work arrays (edges).
+    omega: Vec<f64>,
+    w: Vec<f64>,
+    rhs: Vec<f64>,
+    scratch: Vec<f64>,
+    conv: ConvectionWork,
+    work: FdmWorkspace,
+    cells: Vec<f64>,
+    last_cfl: f64,
+}
+
+impl Simulation {
+    /// A fluid at rest in the plate frame (`s = 0`, so `u = u_inf(0)`), on `grid`.
+    /// Builds the 1-D eigendecompositions and allocates every work array.
+    pub fn new(grid: &Grid, params: FluidParams) -> Result<Simulation, SolverError> {
+        params.validate()?;
+        let ops = Operators::new(grid);
+        let fdm = Arc::new(FdmSolver::new(&ops, FdmParams::default())?);
+        let fringe = params.fringe.as_ref().map(|p| Fringe::new(&ops, p));
+        let (ne, nf) = (ops.edges.len, ops.faces.len);
+        let work = FdmWorkspace::new(&fdm, 1);
+        let conv = ConvectionWork::new(&ops);
+        let cells = vec![0.0; ops.cells.len()];
+        Ok(Simulation {
+            fdm,
+            params,
+            scheme: Scheme::new(params.scheme),
+            fringe,
+            body_force: None,
+            forcing: None,
+            s: vec![0.0; ne],
+            time: 0.0,
+            step: 0,
+            n_prev: vec![0.0; nf],
+            has_prev: false,
+            qs: vec![0.0; nf],
+            u: vec![0.0; nf],
+            n_cur: vec![0.0; nf],
+            tmpf: vec![0.0; nf],
+            omega: vec![0.0; ne],
+            w: vec![0.0; ne],
+            rhs: vec![0.0; ne],
+            scratch: vec![0.0; ne],
+            conv,
+            work,
+            cells,
+            ops,
+            last_cfl: 0.0,
+        })
+    }
+
+    /// The elliptic solver (shared: the immersed boundary builds its matrix with it).
+    pub fn fdm(&self) -> Arc<FdmSolver> {
+        self.fdm.clone()
+    }
+
+    /// The implicit operators of the scheme's stages, `K = *1 Delta_1 (1/dt + nu beta
+    /// Delta_1)`, one per distinct `beta` (start-up step included). A forcing system
+    /// builds its matrix for each.
+    pub fn stage_coefs(&self) -> Vec<KCoef> {
+        self.scheme.betas().into_iter().map(|b| KCoef::implicit_stage(self.params.dt, self.params.nu, b)).collect()
+    }
+
+    /// Attaches the implicit forcing (immersed boundary).
+    pub fn set_forcing(&mut self, f: Box<dyn ForcingSystem>) {
+        self.forcing = Some(f);
+    }
+
+    /// Detaches and returns the forcing system.
+    pub fn take_forcing(&mut self) -> Option<Box<dyn ForcingSystem>> {
+        self.forcing.take()
+    }
+
+    /// The attached forcing system.
+    pub fn forcing_mut(&mut self) -> Option<&mut (dyn ForcingSystem + 'static)> {
+        self.forcing.as_deref_mut()
+    }
+
+    /// Sets an explicit body force `g(t) f0` (`f0` on all faces, velocity per time).
+    pub fn set_body_force(&mut self, f: BodyForce) -> Result<(), SolverError> {
+        check_len("body force", self.ops.faces.len, f.field.len())?;
+        self.body_force = Some(f);
+        Ok(())
+    }
+
+    /// Current time.
+    pub fn time(&self) -> f64 {
+        self.time
+    }
+    /// Steps taken.
+    pub fn steps(&self) -> u64 {
+        self.step
+    }
+    /// The stream function on interior edges (layout `ops.edges`).
+    pub fn stream_function(&self) -> &[f64] {
+        &self.s
+    }
+
+    /// Sets the stream function (interior edges) and time, and restarts the scheme's
+    /// history (the next step is a start-up step).
+    pub fn set_state(&mut self, s: &[f64], time: f64) -> Result<(), SolverError> {
+        check_len("stream function", self.s.len(), s.len())?;
+        self.s.copy_from_slice(s);
+        self.time = time;
+        self.has_prev = false;
+        self.step = 0;
+        Ok(())
+    }
+
+    /// Sets `s` so that `C s` is the discretely divergence-free part of the fluxes
+    /// `q - q_inf(t)` (the `*2`-orthogonal projection: `s = (*1 Delta_1)^-1 C^T *2 q`).
+    pub fn set_fluxes(&mut self, q: &[f64], time: f64) -> Result<(), SolverError> {
+        check_len("fluxes", self.ops.faces.len, q.len())?;
+        self.tmpf.copy_from_slice(q);
+        self.ops.star2(&mut self.tmpf);
+        self.ops.curl_t(&self.tmpf, &mut self.rhs);
+        self.fdm.solve(KCoef::poisson(), &self.rhs, &mut self.s, &mut self.work)?;
+        self.time = time;
+        self.has_prev = false;
+        self.step = 0;
+        Ok(())
+    }
+
+    /// The fluxes `q = C s + q_inf(t)` on all faces (layout `ops.faces`).
+    pub fn fluxes(&self, q: &mut [f64]) -> Result<(), SolverError> {
+        check_len("fluxes", self.ops.faces.len, q.len())?;
+        self.ops.curl(&self.s, q);
+        self.ops.add_uniform_flux(self.params.free_stream.velocity(self.time), q);
+        Ok(())
+    }
+
+    /// The face velocities `u = C s / area + u_inf(t)`.
+    pub fn velocity(&self, u: &mut [f64]) -> Result<(), SolverError> {
+        check_len("velocity", self.ops.faces.len, u.len())?;
+        let mut qs = vec![0.0; self.ops.faces.len];
+        self.ops.curl(&self.s, &mut qs);
+        fluid::face_velocity(&self.ops, &qs, self.params.free_stream.velocity(self.time), u);
+        Ok(())
+    }
+
+    /// `max |D u|` over cells (1 / time): zero to round-off by construction.
+    pub fn max_divergence(&mut self) -> f64 {
+        self.ops.curl(&self.s, &mut self.tmpf);
+        self.ops.add_uniform_flux(self.params.free_stream.velocity(self.time), &mut self.tmpf);
+        fluid::max_divergence(&self.ops, &self.tmpf, &mut self.cells)
+    }
+
+    /// CFL number of the velocity at the start of the last step.
+    pub fn last_cfl(&self) -> f64 {
+        self.last_cfl
+    }
+
+    /// Phase (a) of a stage starting at time `t`: the right-hand side of `K s' = rhs`
+    /// into `self.rhs`, and the explicit terms of this evaluation into `self.n_cur`
+    /// (stored `hs`-weighted, i.e. as `*2` times their fluxes). On return `self.u`
+    /// holds the face velocity at `t` and `self.omega` the vorticity.
+    fn build_rhs(&mut self, st: &Stage, t: f64, use_prev: bool) {
+        let ops = &self.ops;
+        let p = &self.params;
+        let u_inf = p.free_stream.velocity(t);
+        ops.curl(&self.s, &mut self.qs);
+        fluid::face_velocity(ops, &self.qs, u_inf, &mut self.u);
+        fluid::vorticity(ops, &self.qs, &mut self.tmpf, &mut self.omega, &mut self.w);
+        fluid::convection(ops, &self.omega, &self.u, &mut self.conv, &mut self.n_cur);
+        if let Some(fr) = &self.fringe {
+            fr.add(ops, &self.u, u_inf, &mut self.n_cur);
+        }
+        if let Some(bf) = &self.body_force {
+            bf.add(t, &mut self.n_cur);
+        }
+        // Velocity -> *2 flux: times area * hs / area = hs along the normal.
+        ops.scale(&ops.faces, &mut self.n_cur, |c, d| if c == d { Weight::Hs } else { Weight::One });
+        // F = *2 (qs / dt - nu alpha C w) + gamma N + zeta N_prev.
+        ops.curl(&self.w, &mut self.tmpf);
+        let (inv_dt, va) = (1.0 / p.dt, p.nu * st.alpha);
+        self.tmpf.par_iter_mut().zip(self.qs.par_iter()).for_each(|(f, q)| *f = q * inv_dt - va * *f);
+        ops.star2(&mut self.tmpf);
+        let (g, z) = (st.gamma, if use_prev { st.zeta } else { 0.0 });
+        self.tmpf
+            .par_iter_mut()
+            .zip(self.n_cur.par_iter().zip(self.n_prev.par_iter()))
+            .for_each(|(f, (a, b))| *f += g * a + z * b);
+        ops.curl_t(&self.tmpf, &mut self.rhs);
+    }
+
+    /// Advances one time step `dt` with the scheme's stages.
+    ///
+    /// Post-conditions: the time is `t + dt`; the velocity `C s + u_inf(t + dt)` has
+    /// zero discrete divergence to round-off (exactly `D C = 0`, whatever the forcing
+    /// system adds from the range of `K^-1 C^T`); with a forcing system attached, its
+    /// correction holds at the end of every stage. Does not allocate.
+    ///
+    /// Errors: [`SolverError::CflExceeded`] if the CFL number of the velocity at the
+    /// start exceeds `params.cfl_max`, [`SolverError::NonFinite`] if a field blows up.
+    pub fn step(&mut self) -> Result<StepInfo, SolverError> {
+        let stages = self.scheme.stages_for(self.has_prev);
+        let dt = self.params.dt;
+        let t0 = self.time;
+        let mut info = StepInfo { time: t0 + dt, ..Default::default() };
+        for (k, st) in stages.iter().enumerate() {
+            let tk = t0 + Scheme::stage_times(stages, k) * dt;
+            let use_prev = k > 0 || self.has_prev;
+            // (a) right-hand side.
+            self.build_rhs(st, tk, use_prev);
+            if k == 0 {
+                let cfl = fluid::cfl_number(&self.ops, &self.u, dt);
+                self.last_cfl = cfl;
+                info.cfl = cfl;
+                if cfl.is_nan() {
+                    return Err(SolverError::NonFinite { field: "velocity", step: self.step, time: t0 });
+                }
+                if cfl > self.params.cfl_max {
+                    return Err(SolverError::CflExceeded { cfl, limit: self.params.cfl_max, step: self.step, time: t0 });
+                }
+            }
+            // (b) s* = K^-1 rhs.
+            let coef = KCoef::implicit_stage(dt, self.params.nu, st.beta);
+            let si: SolveInfo = self.fdm.solve(coef, &self.rhs, &mut self.s, &mut self.work).map_err(|e| match e {
+                SolverError::NonFinite { field, .. } => SolverError::NonFinite { field, step: self.step, time: tk },
+                e => e,
+            })?;
+            info.solve_flops += si.flops;
+            // (c) implicit forcing (immersed boundary).
+            let t_end = t0 + Scheme::stage_times(stages, k + 1) * dt;
+            if let Some(f) = self.forcing.as_mut() {
+                f.correct(Correction {
+                    ops: &self.ops,
+                    fdm: &self.fdm,
+                    coef,
+                    stage: k,
+                    stages: stages.len(),
+                    step: self.step,
+                    time: t_end,
+                    dt,
+                    u_inf: self.params.free_stream.velocity(t_end),
+                    s: &mut self.s,
+                    work: &mut self.work,
+                    scratch: &mut self.scratch,
+                })?;
+            }
+            // (d) history.
+            std::mem::swap(&mut self.n_cur, &mut self.n_prev);
+        }
+        self.has_prev = true;
+        self.time = t0 + dt;
+        self.step += 1;
+        if self.params.check_finite && !fluid::all_finite(&self.s) {
+            return Err(SolverError::NonFinite { field: "stream function", step: self.step, time: self.time });
+        }
+        Ok(info)
+    }
+
+    /// Advances `n` steps (stops at the first error).
+    pub fn advance(&mut self, n: u64) -> Result<StepInfo, SolverError> {
+        let mut last = StepInfo { time: self.time, ..Default::default() };
+        for _ in 0..n {
+            last = self.step()?;
+        }
+        Ok(last)
+    }
+}
