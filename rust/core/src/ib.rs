@@ -61,19 +61,32 @@ use std::time::Instant;
 
 /// What the fluid solver provides to build the force system.
 ///
-/// Edge vectors are the interior-edge unknowns of the stream function in the fluid side's
-/// layout; face vectors use the layout of this module (see [`face_offsets`]).
+/// Edge vectors are the stream-function unknowns the operator works on (all interior
+/// edges, or those of a box around the body) in its own layout; face vectors are the
+/// operator's faces. [`StreamOperator::face_index`] maps a face of the global layout
+/// ([`face_offsets`]) to the operator's face index; every face the delta stencils touch
+/// must be one of the operator's faces, and `C^T` of a field on those faces, and `C` of
+/// the operator's edges on them, must be exact (true for the full grid, and for the
+/// edges and faces of a box of cells).
 pub trait StreamOperator: Sync {
-    /// Number of interior-edge unknowns.
+    /// Number of edge unknowns.
     fn n_edges(&self) -> usize;
-    /// Number of faces (all components).
+    /// Number of faces.
     fn n_faces(&self) -> usize;
+    /// The operator's index of the global face `face`, `None` if it has no such face.
+    fn face_index(&self, face: usize) -> Option<usize> {
+        (face < self.n_faces()).then_some(face)
+    }
     /// `q = C s` (overwrites `q`).
     fn curl(&self, s: &[f64], q: &mut [f64]);
     /// `s = C^T q` (overwrites `s`).
     fn curl_t(&self, q: &[f64], s: &mut [f64]);
-    /// Solves `K X = B` in place; the columns of `rhs` are edge vectors.
-    fn solve_k_batch(&self, rhs: MatMut<'_, f64>);
+    /// Largest number of right-hand sides [`StreamOperator::solve_k_batch`] takes.
+    fn max_batch(&self) -> usize {
+        usize::MAX
+    }
+    /// `out = K^-1 rhs` for `m` right-hand sides, both column-major `n_edges x m`.
+    fn solve_k_batch(&self, rhs: &[f64], out: &mut [f64], m: usize) -> Result<(), IbError>;
     /// A hash of everything `K` depends on (grid, time step, viscosity, scheme), used in
     /// the cache key of the factorised force system.
     fn fingerprint(&self) -> u64;
@@ -108,6 +121,8 @@ pub enum IbError {
     KeyMismatch { expected: String, got: String },
     /// A cached factor's data is malformed.
     BadFactorData(&'static str),
+    /// The stream operator failed (its own error, as text).
+    Operator(String),
 }
 
 impl std::fmt::Display for IbError {
@@ -149,6 +164,7 @@ impl std::fmt::Display for IbError {
                 write!(f, "cached force factor key {got} does not match {expected}")
             }
             IbError::BadFactorData(why) => write!(f, "cached force factor is malformed: {why}"),
+            IbError::Operator(why) => write!(f, "stream operator failed: {why}"),
         }
     }
 }
@@ -608,20 +624,33 @@ impl IbSystem {
         params: &IbParams,
     ) -> Result<IbSystem, IbError> {
         let interp = Interpolation::new(grid, body, kernel)?;
-        let (nf, ne, n) = (interp.n_faces(), op.n_edges(), interp.n_dof());
-        if op.n_faces() != nf {
-            return Err(IbError::DimensionMismatch {
-                what: "operator faces",
-                expected: nf,
-                got: op.n_faces(),
-            });
-        }
+        let (nf, ne, n) = (op.n_faces(), op.n_edges(), interp.n_dof());
         let t0 = Instant::now();
+        // Rows of E in the operator's face numbering.
+        let mut local = Vec::with_capacity(interp.nnz());
+        for &f in &interp.cols {
+            match op.face_index(f) {
+                Some(i) if i < nf => local.push(i),
+                _ => {
+                    return Err(IbError::DimensionMismatch {
+                        what: "a stencil face outside the operator's faces",
+                        expected: nf,
+                        got: f,
+                    })
+                }
+            }
+        }
+        let row = |r: usize| {
+            let (a, b) = (interp.row_ptr[r], interp.row_ptr[r + 1]);
+            (&local[a..b], &interp.vals[a..b])
+        };
         let batch = (params.max_batch_bytes / (8 * ne.max(1)))
             .clamp(1, params.max_batch.max(1))
+            .min(op.max_batch().max(1))
             .min(n.max(1));
         let groups = rayon::current_num_threads().clamp(1, batch);
         let mut face_bufs = vec![vec![0.0f64; nf]; groups];
+        let mut rhs_buf = vec![0.0f64; ne * batch];
         let mut edge_buf = vec![0.0f64; ne * batch];
         let mut out_buf = vec![0.0f64; n * batch];
         let mut s = Mat::<f64>::zeros(n, n);
@@ -630,23 +659,19 @@ impl IbSystem {
             let m = batch.min(n - j0);
             let per = m.div_ceil(groups);
             // B = C^T E^T e_j for the batch's columns.
-            edge_buf[..ne * m]
+            rhs_buf[..ne * m]
                 .par_chunks_mut(ne * per)
                 .zip(face_bufs.par_iter_mut())
                 .enumerate()
                 .for_each(|(g, (cols, fb))| {
                     for (jj, col) in cols.chunks_mut(ne).enumerate() {
-                        let (fi, fv) = interp.row(j0 + g * per + jj);
+                        let (fi, fv) = row(j0 + g * per + jj);
                         fi.iter().zip(fv).for_each(|(&f, &v)| fb[f] = v);
                         op.curl_t(fb, col);
                         fi.iter().for_each(|&f| fb[f] = 0.0);
                     }
                 });
-            op.solve_k_batch(MatMut::from_column_major_slice_mut(
-                &mut edge_buf[..ne * m],
-                ne,
-                m,
-            ));
+            op.solve_k_batch(&rhs_buf[..ne * m], &mut edge_buf[..ne * m], m)?;
             // Columns of S: E C K^-1 B.
             out_buf[..n * m]
                 .par_chunks_mut(n * per)
@@ -656,7 +681,7 @@ impl IbSystem {
                     for (out, x) in outs.chunks_mut(n).zip(xs.chunks(ne)) {
                         op.curl(x, fb);
                         for (r, o) in out.iter_mut().enumerate() {
-                            let (fi, fv) = interp.row(r);
+                            let (fi, fv) = row(r);
                             *o = fi.iter().zip(fv).map(|(&f, &v)| v * fb[f]).sum();
                         }
                     }
@@ -672,7 +697,7 @@ impl IbSystem {
             }
             j0 += m;
         }
-        drop((face_bufs, edge_buf, out_buf));
+        drop((face_bufs, rhs_buf, edge_buf, out_buf, local));
         let assemble_s = t0.elapsed().as_secs_f64();
         let key = IbKey::new(grid, body, kernel, op.fingerprint());
         let mut sys = Self::factorise(interp, s, key, params.par)?;

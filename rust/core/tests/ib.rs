@@ -217,11 +217,13 @@ fn support_leaving_the_uniform_box_is_an_error() {
 }
 
 /// A test operator: a random sparse "curl" onto the support faces and a dense SPD `K`.
+/// With `subset`, its faces are only the support faces (numbered in their order).
 struct DenseOp {
     nf: usize,
     cols: Vec<Vec<(usize, f64)>>,
     k_factor: Mat<f64>,
     k: Mat<f64>,
+    subset: Option<Vec<usize>>,
 }
 
 impl DenseOp {
@@ -246,7 +248,21 @@ impl DenseOp {
             cols,
             k_factor,
             k,
+            subset: None,
         }
+    }
+
+    /// The same operator on the support faces only.
+    fn on_support(mut self, e: &Interpolation) -> DenseOp {
+        let support = e.support_faces().to_vec();
+        for col in &mut self.cols {
+            for (f, _) in col.iter_mut() {
+                *f = support.binary_search(f).unwrap();
+            }
+        }
+        self.nf = support.len();
+        self.subset = Some(support);
+        self
     }
 }
 
@@ -256,6 +272,12 @@ impl StreamOperator for DenseOp {
     }
     fn n_faces(&self) -> usize {
         self.nf
+    }
+    fn face_index(&self, face: usize) -> Option<usize> {
+        match &self.subset {
+            Some(s) => s.binary_search(&face).ok(),
+            None => (face < self.nf).then_some(face),
+        }
     }
     fn curl(&self, s: &[f64], q: &mut [f64]) {
         q.iter_mut().for_each(|v| *v = 0.0);
@@ -270,9 +292,12 @@ impl StreamOperator for DenseOp {
             s[e] = col.iter().map(|&(f, v)| v * q[f]).sum();
         }
     }
-    fn solve_k_batch(&self, mut rhs: MatMut<'_, f64>) {
-        solve_lower_triangular_in_place(self.k_factor.as_ref(), rhs.as_mut(), Par::Seq);
-        solve_upper_triangular_in_place(self.k_factor.as_ref().transpose(), rhs.as_mut(), Par::Seq);
+    fn solve_k_batch(&self, rhs: &[f64], out: &mut [f64], m: usize) -> Result<(), IbError> {
+        out.copy_from_slice(rhs);
+        let mut x = MatMut::from_column_major_slice_mut(out, self.n_edges(), m);
+        solve_lower_triangular_in_place(self.k_factor.as_ref(), x.as_mut(), Par::Seq);
+        solve_upper_triangular_in_place(self.k_factor.as_ref().transpose(), x.as_mut(), Par::Seq);
+        Ok(())
     }
     fn fingerprint(&self) -> u64 {
         0x5eed
@@ -285,7 +310,9 @@ fn apply_q(e: &Interpolation, op: &DenseOp, f: &[f64]) -> Vec<f64> {
     e.spread(f, &mut hf);
     let mut s = vec![0.0; op.n_edges()];
     op.curl_t(&hf, &mut s);
-    op.solve_k_batch(MatMut::from_column_major_slice_mut(&mut s, op.n_edges(), 1));
+    let mut x = vec![0.0; op.n_edges()];
+    op.solve_k_batch(&s, &mut x, 1).unwrap();
+    let s = x;
     let mut q = vec![0.0; e.n_faces()];
     op.curl(&s, &mut q);
     let mut u = vec![0.0; e.n_dof()];
@@ -305,14 +332,12 @@ fn force_system_is_spd_and_solves_exactly() {
         let op = DenseOp::new(&e, 2 * n + 13, 7);
         // The operator's K is SPD and its solve is exact.
         let x: Vec<f64> = (0..op.n_edges()).map(|i| (i as f64).sin()).collect();
-        let mut kx: Vec<f64> = (0..op.n_edges())
+        let kx: Vec<f64> = (0..op.n_edges())
             .map(|i| (0..op.n_edges()).map(|j| op.k[(i, j)] * x[j]).sum())
             .collect();
-        op.solve_k_batch(MatMut::from_column_major_slice_mut(
-            &mut kx,
-            op.n_edges(),
-            1,
-        ));
+        let mut kx_solved = vec![0.0; op.n_edges()];
+        op.solve_k_batch(&kx, &mut kx_solved, 1).unwrap();
+        let kx = kx_solved;
         assert!(kx.iter().zip(&x).all(|(a, b)| (a - b).abs() < 1e-10));
 
         let mut factors = Vec::new();
@@ -519,4 +544,39 @@ fn factor_reproduces_s_and_s_is_positive_definite() {
         );
         assert!(sys.info().cond_lower_bound <= ev[n - 1] / ev[0] * (1.0 + 1e-9));
     }
+}
+
+#[test]
+fn operator_on_a_face_subset_gives_the_same_factor() {
+    let h = 0.25;
+    let grid = grid_for_plate(h);
+    let body = Body::flat_plate(&PlateParams::default(), h).unwrap();
+    let e = Interpolation::new(&grid, &body, Kernel::Peskin4).unwrap();
+    let full = DenseOp::new(&e, 320, 21);
+    let sub = DenseOp::new(&e, 320, 21).on_support(&e);
+    assert!(sub.n_faces() < full.n_faces() / 10);
+    let a = IbSystem::build(&grid, &body, Kernel::Peskin4, &full)
+        .unwrap()
+        .factor_data();
+    let b = IbSystem::build(&grid, &body, Kernel::Peskin4, &sub)
+        .unwrap()
+        .factor_data();
+    let d = a
+        .iter()
+        .zip(&b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max);
+    let scale = a.iter().map(|x| x.abs()).fold(0.0, f64::max);
+    assert!(d <= 1e-13 * scale, "{d:e}");
+    // An operator lacking some stencil faces is rejected.
+    let mut short = DenseOp::new(&e, 320, 21).on_support(&e);
+    short.subset.as_mut().unwrap().pop();
+    short.nf -= 1;
+    for col in &mut short.cols {
+        col.retain(|&(f, _)| f < short.nf);
+    }
+    assert!(matches!(
+        IbSystem::build(&grid, &body, Kernel::Peskin4, &short),
+        Err(IbError::DimensionMismatch { .. })
+    ));
 }
