@@ -1,0 +1,28 @@
+# Developer shortcuts. The README's two commands are the reference; these wrap them.
+export OMP_NUM_THREADS ?= 1
+export OPENBLAS_NUM_THREADS ?= 1
+
+.PHONY: dev test lint fmt bench validate
+
+dev:            ## editable install (rebuilds the Rust extension)
+	pip install -e ".[dev]"
+
+test:           ## the CI suite: pytest + cargo test
+	python -m pytest -q tests
+	cargo test --release
+
+lint:
+	ruff check python tests
+	ruff format --check python tests
+	cargo fmt --all --check
+	cargo clippy --release --all-targets -- -D warnings
+
+fmt:
+	ruff format python tests
+	ruff check --fix python tests
+	cargo fmt --all
+
+bench:          ## optimiser benchmarks
+	python -m spanbo.benchmarks.overhead
+	python -m spanbo.benchmarks.cosine_seeds
+	python -m spanbo.benchmarks.cosine_seeds --margin-units raw

@@ -1,0 +1,1 @@
+"""Benchmarks: run with `python -m spanbo.benchmarks.<name>`; each prints its figures."""

@@ -1,0 +1,74 @@
+"""The optimiser's own cost per hedged iteration (GP fit + nine acquisition
+maximisations + hedge), at a given number of observations.
+
+    python -m spanbo.benchmarks.overhead [--observations 100] [--dim 2] [--repeats 5]
+
+The observations are a Latin hypercube of the cosine mixture (for dim 2) or of
+Hartmann-6 (dim 6). Prints seconds per iteration, split into fit and proposal.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
+
+import numpy as np  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--observations", type=int, default=100)
+    ap.add_argument("--dim", type=int, default=2, choices=[2, 6])
+    ap.add_argument("--repeats", type=int, default=5)
+    a = ap.parse_args()
+    from spanbo.config import from_dict
+    from spanbo.loop import Optimizer
+    from spanbo.objectives import Cosine, Hartmann6
+
+    f = Cosine() if a.dim == 2 else Hartmann6()
+    kind = "cosine" if a.dim == 2 else "hartmann6"
+    cfg = from_dict(
+        {
+            "seed": 0,
+            "objective": {"kind": kind},
+            "design": {"initial": a.observations},
+            "optimizer": {"iterations": a.repeats},
+        }
+    )
+    opt = Optimizer(cfg)
+    for _ in range(a.observations):
+        p = opt.ask()
+        opt.tell(p.id, f(dict(zip(f.names, p.x, strict=True))))
+    fits, props, totals = [], [], []
+    for _ in range(a.repeats):
+        t0 = time.perf_counter()
+        opt._gp_cache = None
+        opt.gp()
+        t1 = time.perf_counter()
+        p = opt.ask()
+        t2 = time.perf_counter()
+        ev = f(dict(zip(f.names, p.x, strict=True)))
+        t3 = time.perf_counter()
+        opt.tell(p.id, ev)  # refit with one more point + hedge update
+        t4 = time.perf_counter()
+        fits.append(t1 - t0)
+        props.append(t2 - t1)
+        totals.append((t2 - t0) + (t4 - t3))
+    print(
+        f"{a.dim}-D, {a.observations} observations, {a.repeats} iterations "
+        f"(OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']})"
+    )
+    print(f"GP fit (ML-II, {cfg.optimizer.restarts + 1} starts): median {np.median(fits):.3f} s")
+    print(f"nine acquisition maximisations + hedge choice: median {np.median(props):.3f} s")
+    print(
+        f"per iteration (fit + proposals + refit/update): median {np.median(totals):.3f} s, "
+        f"max {np.max(totals):.3f} s"
+    )
+
+
+if __name__ == "__main__":
+    main()

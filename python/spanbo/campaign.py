@@ -1,0 +1,391 @@
+"""A whole optimisation run: objective + optimiser + executor + durable run directory.
+
+The run directory holds
+  config.toml   the fully resolved configuration (every key, defaults included)
+  run.json      versions, host, command line and start times
+  state.json    the optimiser's state, rewritten atomically after every ask and tell
+  history.csv   one row per finished evaluation (append + fsync)
+  result.json   the final summary
+  figures/      PNG figures
+Running again on the same directory resumes: finished evaluations are never repeated,
+evaluations that were in flight are run again, the hedge and the random streams go on.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import socket
+import sys
+import time
+import traceback
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+
+from . import __version__
+from .config import Config, ConfigError, incompatibilities, to_toml
+from .history import History, as_float, columns, read_rows
+from .loop import Optimizer, Proposal
+from .objectives import ANALYTIC, Command, Evaluation, Objective
+
+
+def make_objective(cfg: Config) -> Objective:
+    o = cfg.objective
+    if o.kind in ANALYTIC:
+        return ANALYTIC[o.kind]()
+    if o.kind == "command":
+        return Command(
+            o.command,
+            cfg.names,
+            cfg.bounds.tolist(),
+            key=o.key,
+            timeout=o.timeout or None,
+            shell=o.shell,
+            workdir=o.workdir or None,
+            sense=o.sense,
+        )
+    if o.kind == "plate":
+        from .objectives.plate import Plate
+
+        return Plate.from_config(o)
+    raise ConfigError(f"objective.kind: unknown objective {o.kind!r}")
+
+
+def evaluate(objective: Objective, x: dict[str, float]) -> Evaluation:
+    """Run one evaluation; any exception becomes a failed evaluation with its reason."""
+    t0 = time.time()
+    try:
+        ev = objective(x)
+    except Exception as e:  # noqa: BLE001 - a failed evaluation must not stop the campaign
+        tb = traceback.format_exc(limit=3).strip().splitlines()
+        ev = Evaluation.failed(f"{type(e).__name__}: {e}", traceback=" | ".join(tb[-3:]))
+    ev.info.setdefault("wall_s", time.time() - t0)
+    return ev
+
+
+def _now() -> str:
+    return datetime.now(UTC).isoformat(timespec="seconds")
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    with open(tmp, "w") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+    dfd = os.open(path.parent, os.O_RDONLY)
+    try:
+        os.fsync(dfd)
+    finally:
+        os.close(dfd)
+
+
+def versions() -> dict[str, str]:
+    import importlib.metadata as md
+
+    out = {"spanbo": __version__, "python": platform.python_version()}
+    for pkg in ("numpy", "scipy", "smt", "matplotlib", "click"):
+        try:
+            out[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            pass
+    try:
+        from . import _solver
+
+        out["spanbo._solver"] = _solver.__version__
+    except ImportError:
+        pass
+    return out
+
+
+@dataclass
+class Result:
+    best_x: dict[str, float] | None
+    best_value: float | None
+    evaluations: int
+    failed: int
+    iterations: int
+    predicted_x: dict[str, float] | None
+    predicted_mean: float | None
+    predicted_sd: float | None
+    wall_s: float
+    out: str | None
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+
+class RunDir:
+    """The files of one run."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        self.config = path / "config.toml"
+        self.run = path / "run.json"
+        self.state = path / "state.json"
+        self.history = path / "history.csv"
+        self.result = path / "result.json"
+        self.figures = path / "figures"
+
+    def prepare(self, cfg: Config) -> dict | None:
+        """Create the directory, or check that an existing one holds a compatible run.
+        Returns the stored optimiser state to resume from, or None for a new run.
+        Raises ConfigError (before anything is written) when the directory cannot be used."""
+        p = self.path
+        if p.exists() and not p.is_dir():
+            raise ConfigError(f"--out: {p} exists and is not a directory")
+        if self.state.exists():
+            try:
+                old = json.loads(self.run.read_text())["config"]
+                state = json.loads(self.state.read_text())
+            except (OSError, ValueError, KeyError) as e:
+                raise ConfigError(f"--out: {p} holds a damaged run ({e})") from None
+            diff = incompatibilities(old, cfg.to_dict())
+            if diff:
+                raise ConfigError(
+                    f"--out: {p} holds a run with another configuration; "
+                    "changed: " + "; ".join(diff)
+                )
+            return state
+        if p.exists() and any(p.iterdir()):
+            raise ConfigError(f"--out: {p} is not empty and holds no spanbo run")
+        p.mkdir(parents=True, exist_ok=True)
+        return None
+
+    def write_meta(self, cfg: Config, resumed: bool) -> None:
+        meta = {}
+        if self.run.exists():
+            meta = json.loads(self.run.read_text())
+        meta.setdefault("created", _now())
+        meta.setdefault("sessions", []).append(
+            {
+                "started": _now(),
+                "resumed": resumed,
+                "argv": sys.argv,
+                "host": socket.gethostname(),
+                "versions": versions(),
+            }
+        )
+        meta["config"] = cfg.to_dict()
+        _write_atomic(self.run, json.dumps(meta, indent=1))
+        _write_atomic(self.config, to_toml(cfg))
+
+
+class Campaign:
+    """Runs a configured optimisation, optionally durable in a run directory."""
+
+    def __init__(
+        self, cfg: Config, out: str | Path | None = None, progress: bool = True, echo=None
+    ):
+        self.cfg = cfg
+        self.out = RunDir(Path(out)) if out else None
+        self.progress = progress
+        self.echo = echo or (lambda line: None)
+        self.opt = Optimizer(cfg)
+        self.members = [m.name for m in self.opt.members]
+        self.cols = columns(cfg.names, self.members)
+        self.history = History(self.out.history, self.cols) if self.out else None
+        self.objective = make_objective(cfg)
+        self.rows: list[dict] = []
+        self._started: dict[int, str] = {}
+
+    # -- persistence ---------------------------------------------------------------
+    def _save(self) -> None:
+        if self.out:
+            _write_atomic(self.out.state, json.dumps(self.opt.state()))
+
+    def _resume(self, state: dict) -> None:
+        self.opt.load_state(state)
+        self.history.repair()
+        rows = read_rows(self.out.history)
+        by_id = {int(r["id"]): r for r in rows}
+        for pid in sorted(self.opt.pending):
+            r = by_id.get(pid)
+            if r is not None:  # finished and recorded, but the tell was not saved
+                ev = Evaluation(as_float(r["objective"]), r["status"], r["error"])
+                self.opt.tell(pid, ev)
+        self.rows = rows
+        self._save()
+
+    # -- the loop ------------------------------------------------------------------
+    def _stop_asking(self, t0: float) -> str | None:
+        o, opt = self.cfg.optimizer, self.opt
+        issued = opt.n_evaluated + len(opt.pending)
+        if o.max_evaluations and issued >= o.max_evaluations:
+            return "max_evaluations"
+        if o.max_wall_s and time.time() - t0 >= o.max_wall_s:
+            return "max_wall_s"
+        _, best = opt.best()
+        if best is not None and best >= o.target:
+            return "target"
+        if opt.initial_remaining == 0 and opt.iteration >= o.iterations:
+            return "iterations"
+        if opt.initial_remaining == 0 and not len(opt.data()[1]):
+            return "no-data"
+        return None
+
+    def total(self) -> int:
+        n = self.cfg.design.initial + self.cfg.optimizer.iterations
+        if self.cfg.optimizer.max_evaluations:
+            n = min(n, self.cfg.optimizer.max_evaluations)
+        return n
+
+    def _row(self, p: Proposal, ev: Evaluation, started: str) -> dict:
+        row = {
+            "id": p.id,
+            "phase": p.phase,
+            "iteration": p.iteration,
+            **dict(zip(self.cfg.names, p.x, strict=True)),
+            "objective": ev.value,
+            "status": ev.status,
+            "member": "" if p.member is None else self.members[p.member],
+            "wall_s": float(ev.info.pop("wall_s", 0.0)),
+            "started": started,
+            "finished": _now(),
+            "error": ev.error.replace("\n", " | "),
+            "info": json.dumps(ev.info, default=float) if ev.info else "",
+        }
+        if p.probabilities is not None:
+            row.update(
+                {f"p_{m}": float(v) for m, v in zip(self.members, p.probabilities, strict=True)}
+            )
+        if p.gains is not None:
+            row.update({f"G_{m}": float(v) for m, v in zip(self.members, p.gains, strict=True)})
+        return row
+
+    def _finish_one(self, p: Proposal, ev: Evaluation, bar) -> None:
+        started = self._started.pop(p.id, _now())
+        self.opt.tell(p.id, ev)  # sets p.gains for hedged proposals
+        row = self._row(p, ev, started)
+        if self.history:
+            self.history.append(row)
+        self._save()
+        self.rows.append({k: "" if v is None else str(v) for k, v in row.items()})
+        line = self._line(p, ev)
+        if bar is not None:
+            bar.write(line, file=sys.stdout)
+            bar.update(1)
+        self.echo(line)
+
+    def _line(self, p: Proposal, ev: Evaluation) -> str:
+        n = self.opt.n_evaluated
+        pt = " ".join(f"{k}={v:+.4f}" for k, v in zip(self.cfg.names, p.x, strict=True))
+        _, best = self.opt.best()
+        val = f"{ev.value:+.6g}" if ev.status == "ok" else "FAILED"
+        tag = f"it {p.iteration:3d}" if p.phase == "bo" else "initial"
+        who = self.members[p.member] if p.member is not None else "LHS"
+        best_s = f"{best:+.6g}" if best is not None else "-"
+        line = f"[{n:4d}/{self.total()}] {tag}  {pt}  f={val}  best={best_s}  {who}"
+        if ev.status != "ok":
+            line += f"  ({ev.error[:120]})"
+        return line
+
+    def run(self, executor=None) -> Result:
+        """Run to a stop rule. ``executor`` (see executors.py) runs evaluations; the
+        default evaluates in this process, one at a time."""
+        from .executors import InlineExecutor
+
+        t0 = time.time()
+        if self.out:
+            state = self.out.prepare(self.cfg)
+            if state is not None:
+                self._resume(state)
+            self.out.write_meta(self.cfg, resumed=state is not None)
+            self._save()
+        executor = executor or InlineExecutor()
+        bar = None
+        if self.progress:
+            from tqdm import tqdm
+
+            bar = tqdm(
+                total=max(self.total(), self.opt.n_evaluated),
+                initial=self.opt.n_evaluated,
+                unit="eval",
+                dynamic_ncols=True,
+                file=sys.stderr,
+                leave=False,
+            )
+        in_flight: dict = {}
+        # proposals that were in flight when a previous run stopped are run again
+        resubmit = sorted(self.opt.pending.values(), key=lambda p: p.id)
+        try:
+            while True:
+                while resubmit and len(in_flight) < executor.capacity:
+                    p = resubmit.pop(0)
+                    in_flight[self._submit(executor, p)] = p
+                while (
+                    not resubmit
+                    and len(in_flight) < executor.capacity
+                    and self._stop_asking(t0) is None
+                ):
+                    p = self.opt.ask()
+                    self._save()
+                    in_flight[self._submit(executor, p)] = p
+                if not in_flight:
+                    break
+                for handle, ev in executor.wait_any(list(in_flight)):
+                    self._finish_one(in_flight.pop(handle), ev, bar)
+        finally:
+            if bar is not None:
+                bar.close()
+            executor.shutdown()
+        if self.opt.initial_remaining == 0 and not len(self.opt.data()[1]):
+            raise RuntimeError("every evaluation of the initial design failed; see history.csv")
+        return self._result(time.time() - t0)
+
+    def _submit(self, executor, p: Proposal):
+        self._started[p.id] = _now()
+        return executor.submit(self.objective, dict(zip(self.cfg.names, p.x, strict=True)))
+
+    def _result(self, wall: float) -> Result:
+        names = self.cfg.names
+        bx, bv = self.opt.best()
+        px = pm = ps = None
+        if bv is not None:
+            x, pm, ps = self.opt.predicted_optimum()
+            px = dict(zip(names, map(float, x), strict=True))
+        failed = sum(1 for o in self.opt.s.observations if o.status != "ok")
+        res = Result(
+            None if bx is None else dict(zip(names, map(float, bx), strict=True)),
+            bv,
+            self.opt.n_evaluated,
+            failed,
+            self.opt.iteration,
+            px,
+            pm,
+            ps,
+            wall,
+            str(self.out.path) if self.out else None,
+        )
+        if self.out:
+            _write_atomic(self.out.result, json.dumps(res.to_dict(), indent=1))
+            if self.cfg.plots.enabled:
+                from .plots import plot_run
+
+                plot_run(self.out.path)
+        return res
+
+
+def load_run(path: str | Path) -> tuple[Config, list[dict], dict]:
+    """Read a run directory: its resolved config, history rows and optimiser state."""
+    from .config import from_dict
+
+    rd = RunDir(Path(path))
+    if not rd.state.exists():
+        raise ConfigError(f"{path}: not a spanbo run directory (no state.json)")
+    meta = json.loads(rd.run.read_text())
+    cfg = from_dict(meta["config"])
+    return cfg, read_rows(rd.history), json.loads(rd.state.read_text())
+
+
+def summary_array(rows: list[dict], names) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    ok = [r for r in rows if r["status"] == "ok"]
+    x = np.array([[float(r[n]) for n in names] for r in ok]).reshape(len(ok), len(names))
+    y = np.array([float(r["objective"]) for r in ok])
+    ids = np.array([int(r["id"]) for r in ok])
+    return x, y, ids

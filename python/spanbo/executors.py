@@ -1,0 +1,150 @@
+"""Executors: where evaluations run. Each has ``capacity`` (evaluations in flight),
+``submit(objective, x) -> handle``, ``wait_any(handles) -> [(handle, Evaluation)]`` and
+``shutdown()``. A worker that dies or an evaluation that raises becomes a failed
+:class:`Evaluation` with its reason; the campaign goes on."""
+
+from __future__ import annotations
+
+import os
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+
+from .objectives.base import Evaluation, Objective
+
+
+def cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - non-Linux
+        return os.cpu_count() or 1
+
+
+def threads_per_worker(workers: int, threads: int = 0) -> int:
+    """Threads one evaluation may use so that workers x threads <= cores."""
+    return threads if threads > 0 else max(1, cores() // max(1, workers))
+
+
+def _limit_threads(n: int) -> None:
+    for var in (
+        "OMP_NUM_THREADS",
+        "OPENBLAS_NUM_THREADS",
+        "MKL_NUM_THREADS",
+        "RAYON_NUM_THREADS",
+        "SPANBO_THREADS",
+    ):
+        os.environ[var] = str(n)
+
+
+def _run(objective: Objective, x: dict, threads: int) -> Evaluation:
+    from .campaign import evaluate
+
+    objective.set_threads(threads)
+    return evaluate(objective, x)
+
+
+class InlineExecutor:
+    """Evaluates in this process, one at a time (``workers = 1``)."""
+
+    capacity = 1
+
+    def __init__(self, threads: int = 0):
+        self.threads = threads
+        self._next = 0
+        self._jobs: dict[int, tuple[Objective, dict]] = {}
+
+    def submit(self, objective: Objective, x: dict) -> int:
+        self._next += 1
+        self._jobs[self._next] = (objective, x)
+        return self._next
+
+    def wait_any(self, handles):
+        h = handles[0]
+        objective, x = self._jobs.pop(h)
+        if self.threads:
+            objective.set_threads(self.threads)
+        from .campaign import evaluate
+
+        return [(h, evaluate(objective, x))]
+
+    def shutdown(self) -> None:
+        self._jobs.clear()
+
+
+class ProcessExecutor:
+    """A local process pool of ``workers`` processes (spawned, so no thread state is
+    inherited), each limited to ``threads`` threads. A worker that dies breaks the pool:
+    the pool is rebuilt, and the evaluations it held are re-run up to ``retries`` times
+    before they are recorded as failed."""
+
+    def __init__(self, workers: int, threads: int = 0, retries: int = 1):
+        import multiprocessing as mp
+
+        self.capacity = workers
+        self.threads = threads_per_worker(workers, threads)
+        self.retries = retries
+        self._ctx = mp.get_context("spawn")
+        self._pool = self._new_pool()
+        self._jobs: dict = {}
+
+    def _new_pool(self) -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(
+            self.capacity,
+            mp_context=self._ctx,
+            initializer=_limit_threads,
+            initargs=(self.threads,),
+        )
+
+    def submit(self, objective, x):
+        fut = self._pool.submit(_run, objective, x, self.threads)
+        handle = object()
+        self._jobs[handle] = [fut, objective, x, 0]
+        return handle
+
+    def wait_any(self, handles):
+        futs = {self._jobs[h][0]: h for h in handles}
+        done, _ = wait(list(futs), return_when=FIRST_COMPLETED)
+        out = []
+        broken = False
+        for fut in done:
+            h = futs[fut]
+            job = self._jobs[h]
+            try:
+                out.append((h, fut.result()))
+                del self._jobs[h]
+            except BrokenProcessPool:
+                broken = True
+            except Exception as e:  # noqa: BLE001
+                out.append((h, Evaluation.failed(f"{type(e).__name__}: {e}")))
+                del self._jobs[h]
+            del job
+        if broken:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+            self._pool = self._new_pool()
+            for h in handles:
+                job = self._jobs.get(h)
+                if job is None:
+                    continue
+                if job[0].done() and not isinstance(job[0].exception(), BrokenProcessPool):
+                    continue
+                if job[3] < self.retries:
+                    job[3] += 1
+                    job[0] = self._pool.submit(_run, job[1], job[2], self.threads)
+                else:
+                    out.append((h, Evaluation.failed("worker process died")))
+                    del self._jobs[h]
+        return out
+
+    def shutdown(self) -> None:
+        self._pool.shutdown(wait=False, cancel_futures=True)
+
+
+def make_executor(cfg):
+    """The executor a config asks for."""
+    e = cfg.executor
+    if e.kind == "dask":
+        from .dask_executor import DaskExecutor
+
+        return DaskExecutor(e.workers, e.threads, e.address, e.retries)
+    if e.workers == 1:
+        return InlineExecutor(e.threads)
+    return ProcessExecutor(e.workers, e.threads, e.retries)

@@ -1,0 +1,260 @@
+"""Gaussian-process surrogate (METHOD.md, section 3).
+
+Kernel k(x, x') = sf^2 exp(-|x - x'|^2 / (2 l^2)) (squared exponential, the study's
+default) or Matern 5/2, with one length scale or one per dimension (ARD), a constant
+prior mean and Gaussian observation noise sigma^2. For m prediction points given n
+observations q:
+
+    mean = m* + K*^T (K + sigma^2 I)^-1 (q - m)
+    cov  = (K** + sigma^2 I) - K*^T (K + sigma^2 I)^-1 K*
+
+Inputs are scaled to the unit box, outputs standardised; hyperparameters maximise the
+log marginal likelihood (L-BFGS-B with analytic gradients, several restarts). The
+Cholesky factor is computed with jitter escalation; no matrix is ever inverted.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import LinAlgError, cho_solve, cholesky, solve_triangular
+from scipy.optimize import minimize
+
+SQRT5 = np.sqrt(5.0)
+
+# Bounds of the hyperparameters, in the scaled space (unit inputs, standardised outputs).
+LENGTH_BOUNDS = (1e-2, 1e1)
+SIGNAL_BOUNDS = (5e-2, 2e1)
+NOISE_BOUNDS = (1e-5, 1.0)
+
+
+@dataclass(frozen=True)
+class GPSettings:
+    """Model choices. ``kernel`` is ``"se"`` or ``"matern52"``; ``prior_mean`` is
+    ``"data"`` (the sample mean, zero after standardisation) or ``"ml"`` (the constant
+    that maximises the likelihood, the generalised-least-squares estimate)."""
+
+    kernel: str = "se"
+    ard: bool = False
+    restarts: int = 5
+    prior_mean: str = "data"
+    noise: float | None = None  # fixed noise standard deviation in scaled units; None = fitted
+
+
+def _kernel(kind: str, r2: np.ndarray, sf2: float) -> np.ndarray:
+    """Kernel from squared scaled distances r2 = sum_d (dx_d / l_d)^2."""
+    if kind == "se":
+        return sf2 * np.exp(-0.5 * r2)
+    r = np.sqrt(np.maximum(r2, 0.0))
+    return sf2 * (1.0 + SQRT5 * r + 5.0 / 3.0 * r2) * np.exp(-SQRT5 * r)
+
+
+def _kernel_dr2(kind: str, r2: np.ndarray, sf2: float) -> np.ndarray:
+    """Derivative of the kernel with respect to r2 (finite at r2 = 0 for both kernels)."""
+    if kind == "se":
+        return -0.5 * sf2 * np.exp(-0.5 * r2)
+    r = np.sqrt(np.maximum(r2, 0.0))
+    return -5.0 / 6.0 * sf2 * (1.0 + SQRT5 * r) * np.exp(-SQRT5 * r)
+
+
+def _sqdist(a: np.ndarray, b: np.ndarray, ell: np.ndarray) -> np.ndarray:
+    d = (a[:, None, :] - b[None, :, :]) / ell
+    return np.einsum("ijk,ijk->ij", d, d)
+
+
+def robust_cholesky(a: np.ndarray, max_tries: int = 8) -> tuple[np.ndarray, float]:
+    """Lower Cholesky factor of a symmetric positive semi-definite matrix, adding
+    jitter 1e-10, 1e-9, ... times its mean diagonal until the factorisation succeeds.
+    Returns (L, jitter added)."""
+    jitter = 0.0
+    scale = float(np.mean(np.diag(a))) or 1.0
+    for attempt in range(max_tries + 1):
+        try:
+            return cholesky(a + jitter * np.eye(len(a)), lower=True, check_finite=False), jitter
+        except LinAlgError:
+            jitter = scale * 10.0 ** (-10 + attempt)
+    raise LinAlgError("covariance matrix is not positive definite even with jitter")
+
+
+@dataclass(frozen=True)
+class Hyper:
+    """Hyperparameters in scaled space: length scales (per dimension), signal std, noise std."""
+
+    length: tuple[float, ...]
+    signal: float
+    noise: float
+
+
+class GaussianProcess:
+    """A fitted GP over the box ``bounds`` (shape (d, 2)).
+
+    ``fit(X, y, rng)`` chooses hyperparameters by maximum marginal likelihood;
+    ``predict(X)`` returns the posterior mean and standard deviation in the objective's
+    units; ``predict_with_grad(x)`` also returns their gradients with respect to x.
+    """
+
+    def __init__(self, bounds: np.ndarray, settings: GPSettings | None = None):
+        self.bounds = np.asarray(bounds, dtype=float)
+        self.settings = settings or GPSettings()
+        if self.settings.kernel not in ("se", "matern52"):
+            raise ValueError(f"unknown kernel {self.settings.kernel!r}")
+        self.dim = len(self.bounds)
+        self.hyper: Hyper | None = None
+
+    # -- scaling -------------------------------------------------------------------
+    def to_unit(self, x: np.ndarray) -> np.ndarray:
+        lo, hi = self.bounds[:, 0], self.bounds[:, 1]
+        return (np.asarray(x, dtype=float) - lo) / (hi - lo)
+
+    def _span(self) -> np.ndarray:
+        return self.bounds[:, 1] - self.bounds[:, 0]
+
+    # -- likelihood ----------------------------------------------------------------
+    def _unpack(self, theta: np.ndarray) -> tuple[np.ndarray, float, float]:
+        nl = self.dim if self.settings.ard else 1
+        ell = np.exp(theta[:nl]) * np.ones(self.dim)
+        sf = float(np.exp(theta[nl]))
+        sn = float(np.exp(theta[nl + 1])) if self.settings.noise is None else self.settings.noise
+        return ell, sf, sn
+
+    def _neg_lml(self, theta: np.ndarray, u: np.ndarray, z: np.ndarray):
+        """Negative log marginal likelihood and its gradient in log-parameters."""
+        ell, sf, sn = self._unpack(theta)
+        n = len(z)
+        r2 = _sqdist(u, u, ell)
+        kmat = _kernel(self.settings.kernel, r2, sf * sf)
+        try:
+            low, _ = robust_cholesky(kmat + sn * sn * np.eye(n), max_tries=4)
+        except LinAlgError:
+            return 1e25, np.zeros_like(theta)
+        ones = np.ones(n)
+        if self.settings.prior_mean == "ml":
+            kinv1 = cho_solve((low, True), ones)
+            mean = float(kinv1 @ z / (ones @ kinv1))
+        else:
+            mean = 0.0
+        resid = z - mean
+        alpha = cho_solve((low, True), resid)
+        nll = 0.5 * resid @ alpha + np.log(np.diag(low)).sum() + 0.5 * n * np.log(2 * np.pi)
+        kinv = cho_solve((low, True), np.eye(n))
+        w = np.outer(alpha, alpha) - kinv  # dL/dK = 0.5 * w
+        grads = []
+        dr2 = _kernel_dr2(self.settings.kernel, r2, sf * sf)
+        if self.settings.ard:
+            for d in range(self.dim):
+                diff = (u[:, None, d] - u[None, :, d]) / ell[d]
+                dk = dr2 * (-2.0 * diff * diff)  # d r2 / d log l_d = -2 (dx/l)^2
+                grads.append(0.5 * np.sum(w * dk))
+        else:
+            grads.append(0.5 * np.sum(w * dr2 * (-2.0 * r2)))
+        grads.append(0.5 * np.sum(w * 2.0 * kmat))  # d/d log sf
+        if self.settings.noise is None:
+            grads.append(0.5 * np.trace(w) * 2.0 * sn * sn)  # d/d log sn
+        return nll, -np.array(grads)
+
+    def _theta_bounds(self) -> list[tuple[float, float]]:
+        nl = self.dim if self.settings.ard else 1
+        b = [tuple(np.log(LENGTH_BOUNDS))] * nl + [tuple(np.log(SIGNAL_BOUNDS))]
+        if self.settings.noise is None:
+            b.append(tuple(np.log(NOISE_BOUNDS)))
+        return b
+
+    def fit(
+        self, x: np.ndarray, y: np.ndarray, rng: np.random.Generator, hyper: Hyper | None = None
+    ) -> GaussianProcess:
+        """Fit to observations (x: (n, d), y: (n,)). With ``hyper`` given the
+        hyperparameters are fixed; otherwise they maximise the marginal likelihood
+        from one start at the centre of the bounds plus ``restarts`` random ones."""
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        y = np.asarray(y, dtype=float).ravel()
+        if len(x) != len(y) or len(y) == 0:
+            raise ValueError("x and y must be non-empty and of the same length")
+        self.x_raw, self.y_raw = x, y
+        self.u = self.to_unit(x)
+        self.y_mean = float(y.mean())
+        self.y_std = float(y.std()) if len(y) > 1 and y.std() > 0 else 1.0
+        z = (y - self.y_mean) / self.y_std
+        if hyper is None:
+            bounds = self._theta_bounds()
+            lo = np.array([b[0] for b in bounds])
+            hi = np.array([b[1] for b in bounds])
+            starts = [
+                np.array(
+                    [np.log(0.3)] * (self.dim if self.settings.ard else 1)
+                    + [0.0]
+                    + ([np.log(1e-2)] if self.settings.noise is None else [])
+                )
+            ]
+            starts += [rng.uniform(lo, hi) for _ in range(self.settings.restarts)]
+            best = None
+            for t0 in starts:
+                res = minimize(
+                    self._neg_lml, t0, args=(self.u, z), jac=True, method="L-BFGS-B", bounds=bounds
+                )
+                if best is None or res.fun < best.fun:
+                    best = res
+            ell, sf, sn = self._unpack(best.x)
+            hyper = Hyper(tuple(float(v) for v in ell), sf, sn)
+            self.nll = float(best.fun)
+        self.hyper = hyper
+        self._factor(z)
+        return self
+
+    def _factor(self, z: np.ndarray) -> None:
+        h = self.hyper
+        self.ell = np.asarray(h.length, dtype=float) * np.ones(self.dim)
+        self.sf2 = h.signal**2
+        self.sn2 = h.noise**2
+        n = len(z)
+        kmat = _kernel(self.settings.kernel, _sqdist(self.u, self.u, self.ell), self.sf2)
+        self.low, self.jitter = robust_cholesky(kmat + self.sn2 * np.eye(n))
+        if self.settings.prior_mean == "ml":
+            kinv1 = cho_solve((self.low, True), np.ones(n))
+            self.mean_z = float(kinv1 @ z / kinv1.sum())
+        else:
+            self.mean_z = 0.0
+        self.alpha = cho_solve((self.low, True), z - self.mean_z)
+
+    # -- prediction ----------------------------------------------------------------
+    def predict(self, x: np.ndarray, full_cov: bool = False):
+        """Posterior mean and standard deviation (or covariance) at x: (m, d), in the
+        objective's units. The variance includes the observation noise, as in
+        METHOD.md."""
+        u = self.to_unit(np.atleast_2d(x))
+        ks = _kernel(self.settings.kernel, _sqdist(self.u, u, self.ell), self.sf2)
+        mu_z = self.mean_z + ks.T @ self.alpha
+        v = solve_triangular(self.low, ks, lower=True, check_finite=False)
+        mu = self.y_mean + self.y_std * mu_z
+        if full_cov:
+            kss = _kernel(self.settings.kernel, _sqdist(u, u, self.ell), self.sf2)
+            cov = kss + self.sn2 * np.eye(len(u)) - v.T @ v
+            return mu, cov * self.y_std**2
+        var = self.sf2 + self.sn2 - np.einsum("ij,ij->j", v, v)
+        return mu, self.y_std * np.sqrt(np.maximum(var, 1e-300))
+
+    def predict_with_grad(self, x: np.ndarray):
+        """Mean, std and their gradients at one point x: (d,) -> (mu, sd, dmu (d,), dsd (d,))."""
+        u = self.to_unit(np.asarray(x, dtype=float)[None, :])
+        diff = (u[0][None, :] - self.u) / self.ell**2  # (n, d): d r2/du / 2
+        r2 = _sqdist(self.u, u, self.ell)[:, 0]
+        ks = _kernel(self.settings.kernel, r2, self.sf2)
+        dks = 2.0 * _kernel_dr2(self.settings.kernel, r2, self.sf2)[:, None] * diff  # (n, d)
+        mu_z = self.mean_z + ks @ self.alpha
+        dmu_z = dks.T @ self.alpha
+        kinv_ks = cho_solve((self.low, True), ks)
+        var = max(self.sf2 + self.sn2 - ks @ kinv_ks, 1e-300)
+        sd_z = np.sqrt(var)
+        dvar = -2.0 * dks.T @ kinv_ks
+        dsd_z = dvar / (2.0 * sd_z)
+        span = self._span()
+        return (
+            self.y_mean + self.y_std * mu_z,
+            self.y_std * sd_z,
+            self.y_std * dmu_z / span,
+            self.y_std * dsd_z / span,
+        )
+
+    @property
+    def n(self) -> int:
+        return len(self.y_raw)

@@ -1,0 +1,74 @@
+"""`spanbo report`: the run's best point, the surrogate's optimum and all evaluations."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from .campaign import load_run, summary_array
+from .gp import GaussianProcess, GPSettings
+from .optim import MaximiserSettings, maximise_mean
+
+
+def fit_history_gp(cfg, x, y, n_obs: int | None = None) -> GaussianProcess:
+    """The GP the optimiser fitted to its first ``n_obs`` successful observations
+    (same settings and the same seeded restarts)."""
+    o = cfg.optimizer
+    gs = GPSettings(
+        kernel=o.kernel,
+        ard=o.ard,
+        restarts=o.restarts,
+        prior_mean=o.prior_mean,
+        noise=o.noise or None,
+    )
+    n = len(y) if n_obs is None else n_obs
+    return GaussianProcess(cfg.bounds, gs).fit(
+        x[:n], y[:n], np.random.default_rng([cfg.seed, 1, n])
+    )
+
+
+def report_run(path: Path) -> tuple[str, dict]:
+    cfg, rows, _state = load_run(path)
+    names = cfg.names
+    x, y, ids = summary_array(rows, names)
+    lines = []
+    summary: dict = {"evaluations": len(rows), "failed": sum(r["status"] != "ok" for r in rows)}
+    if len(y):
+        i = int(np.argmax(y))
+        gp = fit_history_gp(cfg, x, y)
+        o = cfg.optimizer
+        px, pm, ps = maximise_mean(
+            gp,
+            np.random.default_rng([cfg.seed, 4, len(rows)]),
+            MaximiserSettings(o.raw_samples, o.starts, o.duplicate_tol),
+        )
+        summary.update(
+            best_value=float(y[i]),
+            best_x=dict(zip(names, map(float, x[i]), strict=True)),
+            best_id=int(ids[i]),
+            predicted_x=dict(zip(names, map(float, px), strict=True)),
+            predicted_mean=pm,
+            predicted_sd=ps,
+        )
+        bx = ", ".join(f"{n} = {v:.4g}" for n, v in summary["best_x"].items())
+        lines.append(f"best evaluated: {y[i]:.6g} at {bx} (evaluation {ids[i]})")
+        sx = ", ".join(f"{n} = {v:.4g}" for n, v in summary["predicted_x"].items())
+        lines.append(f"surrogate optimum: {pm:.6g} +/- {ps:.2g} at {sx}")
+    lines.append(f"{summary['evaluations']} evaluations, {summary['failed']} failed")
+    lines.append("")
+    head = (
+        f"{'id':>4} {'phase':>7} {'it':>3} "
+        + " ".join(f"{n:>10}" for n in names)
+        + f" {'objective':>12} {'status':>7} {'member':>8} {'wall_s':>9}"
+    )
+    lines.append(head)
+    for r in rows:
+        vals = " ".join(f"{float(r[n]):10.4f}" for n in names)
+        obj = f"{float(r['objective']):12.6g}" if r["objective"] else f"{'-':>12}"
+        lines.append(
+            f"{r['id']:>4} {r['phase']:>7} {r['iteration']:>3} {vals} {obj} "
+            f"{r['status']:>7} {r['member'] or 'LHS':>8} {float(r['wall_s'] or 0):9.2f}"
+            + (f"  {r['error'][:60]}" if r["error"] else "")
+        )
+    return "\n".join(lines), summary

@@ -1,0 +1,206 @@
+"""End-to-end tests of the command line, run as a user would run it."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+ENV = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+TIMING = {"wall_s", "started", "finished"}
+
+
+def spanbo(*args, cwd=None, check=False):
+    p = subprocess.run(
+        [sys.executable, "-m", "spanbo.cli", *map(str, args)],
+        capture_output=True,
+        text=True,
+        env=ENV,
+        cwd=cwd,
+        stdin=subprocess.DEVNULL,
+        timeout=600,
+    )
+    if check and p.returncode != 0:
+        raise AssertionError(p.stderr)
+    return p
+
+
+def _rows(d: Path):
+    from spanbo.history import read_rows
+
+    return [{k: v for k, v in r.items() if k not in TIMING} for r in read_rows(d / "history.csv")]
+
+
+def test_test_function_json_summary():
+    p = spanbo(
+        "test-function",
+        "cosine",
+        "--seed",
+        3,
+        "--initial",
+        12,
+        "--iterations",
+        4,
+        "--json",
+        "--quiet",
+        check=True,
+    )
+    res = json.loads(p.stdout.strip().splitlines()[-1])
+    assert res["evaluations"] == 16
+    assert set(res["best_x"]) == {"x1", "x2"}
+    from spanbo.objectives import Cosine
+
+    assert res["best_value"] == pytest.approx(
+        Cosine.f(np.array([res["best_x"]["x1"], res["best_x"]["x2"]]))[0]
+    )
+
+
+def test_optimize_writes_history_config_and_figures(tmp_path):
+    out = tmp_path / "run"
+    p = spanbo("optimize", ROOT / "configs" / "cosine.toml", "--out", out, check=True)
+    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("[")]
+    assert len(lines) == 35 and "best=" in lines[-1]
+    rows = _rows(out)
+    assert len(rows) == 35 and [r["id"] for r in rows] == [str(i) for i in range(35)]
+    assert {r["phase"] for r in rows[:20]} == {"initial"}
+    assert all(r["member"] for r in rows[20:])
+    assert abs(sum(float(rows[25][c]) for c in rows[25] if c.startswith("p_")) - 1) < 1e-12
+    for f in ("config.toml", "run.json", "result.json", "state.json"):
+        assert (out / f).exists()
+    for f in (
+        "initial_design",
+        "history",
+        "member_probabilities",
+        "surrogate_it00",
+        "surrogate_it05",
+        "surrogate_it10",
+        "surrogate_it15",
+    ):
+        assert (out / "figures" / f"{f}.png").stat().st_size > 10_000
+    meta = json.loads((out / "run.json").read_text())
+    assert meta["sessions"][0]["versions"]["numpy"]
+    r = spanbo("report", out, "--json", check=True)
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["evaluations"] == 35 and summary["best_value"] > 0.19
+    # a second run on the finished directory resumes, repeats nothing and ends the same
+    again = spanbo("optimize", ROOT / "configs" / "cosine.toml", "--out", out, check=True)
+    assert _rows(out) == rows
+    assert "[" not in "".join(ln[:1] for ln in again.stdout.splitlines())
+
+
+def _write(tmp_path, name, text):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+@pytest.mark.parametrize(
+    "text,needle",
+    [
+        ("[optimizer\n", "malformed TOML"),
+        ("[optimizer]\nitertions = 3\n", "optimizer.itertions"),
+        ("[optimizer]\niterations = 'x'\n", "optimizer.iterations"),
+        ("[optimizer]\niterations = -2\n", "optimizer.iterations"),
+        ("[optimizer]\nmax_evaluations = -1\n", "optimizer.max_evaluations"),
+        ("[variables]\nx1 = [1.0, -1.0]\nx2 = [-1.0, 1.0]\n", "variables.x1"),
+        ("[variables]\nx1 = [0.0, 0.0]\nx2 = [-1.0, 1.0]\n", "variables.x1"),
+        ("[objective]\nkind = 'nope'\n", "objective.kind"),
+    ],
+)
+def test_bad_input_exits_2_with_one_line_and_keeps_the_directory(tmp_path, text, needle):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "keep.txt").write_text("precious")
+    p = spanbo("optimize", _write(tmp_path, "c.toml", text), "--out", out)
+    assert p.returncode == 2
+    err = p.stderr.strip().splitlines()
+    assert len(err) == 1 and needle in err[0] and "Traceback" not in p.stderr
+    assert sorted(os.listdir(out)) == ["keep.txt"]
+    assert (out / "keep.txt").read_text() == "precious"
+
+
+def test_missing_config_and_unknown_function_exit_2(tmp_path):
+    p = spanbo("optimize", tmp_path / "none.toml", "--out", tmp_path / "r")
+    assert p.returncode == 2 and "cannot read" in p.stderr
+    assert not (tmp_path / "r").exists()
+    assert spanbo("test-function", "rosenbrock").returncode == 2
+
+
+def test_incompatible_config_is_refused_and_nothing_is_overwritten(tmp_path):
+    out = tmp_path / "run"
+    cfg1 = _write(
+        tmp_path,
+        "a.toml",
+        "seed = 1\n[design]\ninitial = 8\n[optimizer]\niterations = 2\n[plots]\nenabled = false\n",
+    )
+    spanbo("optimize", cfg1, "--out", out, "--quiet", check=True)
+    before = {f: (out / f).read_bytes() for f in os.listdir(out) if (out / f).is_file()}
+    cfg2 = _write(
+        tmp_path,
+        "b.toml",
+        "seed = 2\n[design]\ninitial = 8\n[optimizer]\niterations = 2\n[plots]\nenabled = false\n",
+    )
+    p = spanbo("optimize", cfg2, "--out", out)
+    assert p.returncode == 2 and "seed (1 -> 2)" in p.stderr
+    assert {f: (out / f).read_bytes() for f in before} == before
+    # extending the iterations is a compatible change: the run continues
+    cfg3 = _write(
+        tmp_path,
+        "c.toml",
+        "seed = 1\n[design]\ninitial = 8\n[optimizer]\niterations = 4\n[plots]\nenabled = false\n",
+    )
+    spanbo("optimize", cfg3, "--out", out, "--quiet", check=True)
+    rows = _rows(out)
+    assert len(rows) == 12 and rows[:10] == [
+        {k: v for k, v in r.items() if k not in TIMING}
+        for r in __import__("spanbo.history", fromlist=["x"]).read_rows(
+            _write(tmp_path, "h.csv", before["history.csv"].decode())
+        )
+    ]
+
+
+def test_resume_after_sigkill_equals_an_uninterrupted_run(tmp_path):
+    text = (
+        "seed = 4\n[design]\ninitial = 10\n[optimizer]\niterations = 10\n[plots]\nenabled = false\n"
+    )
+    cfg = _write(tmp_path, "c.toml", text)
+    ref = tmp_path / "ref"
+    spanbo("optimize", cfg, "--out", ref, "--quiet", check=True)
+    expected = _rows(ref)
+    assert len(expected) == 20
+    rng = np.random.default_rng(11)
+    for trial in range(3):
+        out = tmp_path / f"killed{trial}"
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "spanbo.cli",
+                "optimize",
+                str(cfg),
+                "--out",
+                str(out),
+                "--quiet",
+            ],
+            env=ENV,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        # kill at a random moment once the run has started writing
+        deadline = time.time() + 60
+        while not (out / "history.csv").exists() and time.time() < deadline:
+            time.sleep(0.02)
+        time.sleep(float(rng.uniform(0.0, 1.5)))
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        partial = len(_rows(out)) if (out / "history.csv").exists() else 0
+        spanbo("optimize", cfg, "--out", out, "--quiet", check=True)
+        got = _rows(out)
+        assert got == expected, f"trial {trial}: killed after {partial} rows"
+        print(f"trial {trial}: killed after {partial} of {len(expected)} rows")

@@ -1,0 +1,94 @@
+import math
+
+import pytest
+from spanbo.config import ConfigError, from_dict, incompatibilities, load, to_toml
+
+
+def _err(raw) -> str:
+    with pytest.raises(ConfigError) as e:
+        from_dict(raw)
+    msg = str(e.value)
+    assert "\n" not in msg
+    return msg
+
+
+@pytest.mark.parametrize(
+    "raw,key",
+    [
+        ({"optimizer": {"iterations": -1}}, "optimizer.iterations"),
+        ({"optimizer": {"iterations": "15"}}, "optimizer.iterations"),
+        ({"optimizer": {"iterations": 1.5}}, "optimizer.iterations"),
+        ({"optimizer": {"max_evaluations": -3}}, "optimizer.max_evaluations"),
+        ({"optimizer": {"max_wall_s": -1.0}}, "optimizer.max_wall_s"),
+        ({"optimizer": {"itertions": 3}}, "optimizer.itertions"),
+        ({"optimizer": {"kernel": "rbf"}}, "optimizer.kernel"),
+        ({"optimizer": {"eta": 0}}, "optimizer.eta"),
+        ({"optimizer": {"memory": 1.5}}, "optimizer.memory"),
+        ({"optimizer": {"ard": 1}}, "optimizer.ard"),
+        ({"design": {"initial": 0}}, "design.initial"),
+        ({"objective": {"kind": "rosenbrock"}}, "objective.kind"),
+        ({"objective": {"kind": "command"}, "variables": {"A": [0, 1]}}, "objective.command"),
+        (
+            {"objective": {"kind": "command", "command": "run {B}"}, "variables": {"A": [0, 1]}},
+            "objective.command",
+        ),
+        (
+            {"objective": {"kind": "cosine"}, "variables": {"x1": [1, -1], "x2": [-1, 1]}},
+            "variables.x1",
+        ),
+        (
+            {"objective": {"kind": "cosine"}, "variables": {"x1": [0, 0], "x2": [-1, 1]}},
+            "variables.x1",
+        ),
+        (
+            {"objective": {"kind": "cosine"}, "variables": {"x1": [0], "x2": [-1, 1]}},
+            "variables.x1",
+        ),
+        ({"objective": {"kind": "cosine"}, "variables": {"y": [0, 1], "x2": [-1, 1]}}, "variables"),
+        ({"seed": -1}, "seed"),
+        ({"bogus": 1}, "bogus"),
+        ({"optimizer": 3}, "optimizer"),
+        ({"executor": {"workers": 0}}, "executor.workers"),
+        ({"plots": {"snapshots": [0, -5]}}, "plots.snapshots"),
+    ],
+)
+def test_bad_values_name_their_key(raw, key):
+    assert _err(raw).startswith(key + ":")
+
+
+def test_defaults_and_round_trip(tmp_path):
+    cfg = from_dict({})
+    assert cfg.objective.kind == "cosine" and cfg.names == ("x1", "x2")
+    assert cfg.design.initial == 20 and cfg.optimizer.iterations == 15
+    assert math.isinf(cfg.optimizer.target)
+    p = tmp_path / "c.toml"
+    p.write_text(to_toml(cfg))
+    assert load(p) == cfg
+
+
+def test_malformed_toml_names_the_file(tmp_path):
+    p = tmp_path / "bad.toml"
+    p.write_text("[optimizer\niterations = 3\n")
+    with pytest.raises(ConfigError, match="malformed TOML"):
+        load(p)
+    with pytest.raises(ConfigError, match="cannot read"):
+        load(tmp_path / "missing.toml")
+
+
+def test_incompatibilities_ignore_keys_that_extend_a_run():
+    a = from_dict({}).to_dict()
+    b = from_dict({"optimizer": {"iterations": 30}, "executor": {"workers": 2}}).to_dict()
+    assert incompatibilities(a, b) == []
+    c = from_dict({"seed": 3}).to_dict()
+    assert incompatibilities(a, c) == ["seed (0 -> 3)"]
+    d = from_dict({"optimizer": {"eta": 2.0}}).to_dict()
+    assert incompatibilities(a, d) == ["optimizer.eta (4.0 -> 2.0)"]
+
+
+def test_shipped_configs_are_valid():
+    from pathlib import Path
+
+    for p in sorted(Path(__file__).parent.parent.joinpath("configs").glob("*.toml")):
+        text = p.read_text()
+        assert text.startswith("#"), f"{p.name} lacks a header comment"
+        load(p)

@@ -1,0 +1,92 @@
+import numpy as np
+import pytest
+from scipy.optimize import approx_fprime
+from sklearn.gaussian_process import GaussianProcessRegressor
+from sklearn.gaussian_process.kernels import RBF, ConstantKernel, Matern, WhiteKernel
+from spanbo.gp import GaussianProcess, GPSettings, Hyper, robust_cholesky
+
+
+def _data(n=15, d=2, seed=0):
+    rng = np.random.default_rng(seed)
+    bounds = np.array([[-2.0, 3.0], [10.0, 20.0], [0.0, 1.0]])[:d]
+    x = bounds[:, 0] + rng.uniform(size=(n, d)) * (bounds[:, 1] - bounds[:, 0])
+    y = np.sin(x[:, 0]) + 0.1 * x[:, -1] + 0.05 * rng.normal(size=n)
+    return bounds, x, y, rng
+
+
+@pytest.mark.parametrize("kernel,ard", [("se", False), ("se", True), ("matern52", True)])
+def test_posterior_matches_scikit_learn_with_fixed_hyperparameters(kernel, ard):
+    bounds, x, y, rng = _data()
+    ell = (0.3, 0.5) if ard else (0.4, 0.4)
+    hyper = Hyper(ell, 1.3, 0.05)
+    gp = GaussianProcess(bounds, GPSettings(kernel=kernel, ard=ard)).fit(x, y, rng, hyper=hyper)
+    u = gp.to_unit(x)
+    z = (y - y.mean()) / y.std()
+    base = RBF(np.array(ell)) if kernel == "se" else Matern(np.array(ell), nu=2.5)
+    k = ConstantKernel(1.3**2) * base + WhiteKernel(0.05**2)
+    sk = GaussianProcessRegressor(k, optimizer=None, alpha=1e-300).fit(u, z)
+    xs = bounds[:, 0] + rng.uniform(size=(7, 2)) * (bounds[:, 1] - bounds[:, 0])
+    mu_sk, cov_sk = sk.predict(gp.to_unit(xs), return_cov=True)
+    mu, cov = gp.predict(xs, full_cov=True)
+    assert np.allclose(mu, y.mean() + y.std() * mu_sk, rtol=1e-9, atol=1e-9)
+    assert np.allclose(cov, y.std() ** 2 * cov_sk, rtol=1e-8, atol=1e-10)
+    _, sd = gp.predict(xs)
+    assert np.allclose(sd, np.sqrt(np.diag(cov)), rtol=1e-9)
+
+
+@pytest.mark.parametrize("kernel,ard", [("se", False), ("matern52", True)])
+def test_posterior_gradients_match_finite_differences(kernel, ard):
+    bounds, x, y, rng = _data(n=12, d=3)
+    gp = GaussianProcess(bounds, GPSettings(kernel=kernel, ard=ard)).fit(x, y, rng)
+    for _ in range(5):
+        x0 = bounds[:, 0] + rng.uniform(size=3) * (bounds[:, 1] - bounds[:, 0])
+        mu, sd, dmu, dsd = gp.predict_with_grad(x0)
+        m, s = gp.predict(x0[None])
+        assert mu == pytest.approx(m[0]) and sd == pytest.approx(s[0])
+        eps = 1e-6 * (bounds[:, 1] - bounds[:, 0])
+        fmu = approx_fprime(x0, lambda v: gp.predict(v[None])[0][0], eps)
+        fsd = approx_fprime(x0, lambda v: gp.predict(v[None])[1][0], eps)
+        assert np.allclose(dmu, fmu, rtol=1e-4, atol=1e-6)
+        assert np.allclose(dsd, fsd, rtol=1e-4, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    "settings", [GPSettings(), GPSettings(kernel="matern52", ard=True), GPSettings(prior_mean="ml")]
+)
+def test_likelihood_gradient_matches_finite_differences(settings):
+    bounds, x, y, rng = _data(n=14, d=2)
+    gp = GaussianProcess(bounds, settings)
+    u = gp.to_unit(x)
+    z = (y - y.mean()) / y.std()
+    for _ in range(3):
+        b = gp._theta_bounds()
+        theta = np.array([rng.uniform(lo, hi) for lo, hi in b])
+        theta[-1] = max(theta[-1], np.log(1e-2))  # away from a singular covariance
+        f, g = gp._neg_lml(theta, u, z)
+        fd = approx_fprime(theta, lambda t: gp._neg_lml(t, u, z)[0], 1e-6)
+        assert np.allclose(g, fd, rtol=1e-4, atol=1e-4), (g, fd)
+
+
+def test_fit_improves_the_likelihood_and_interpolates():
+    bounds, x, y, rng = _data(n=25, d=2)
+    gp = GaussianProcess(bounds).fit(x, y, rng)
+    u, z = gp.to_unit(x), (y - y.mean()) / y.std()
+    start = np.array([np.log(0.3), 0.0, np.log(1e-2)])
+    assert gp.nll < gp._neg_lml(start, u, z)[0]
+    mu, _ = gp.predict(x)
+    assert np.max(np.abs(mu - y)) < 0.15  # observations carry noise 0.05
+
+
+def test_jitter_rescues_a_singular_matrix():
+    a = np.ones((4, 4))
+    low, jitter = robust_cholesky(a)
+    assert jitter > 0
+    assert np.allclose(low @ low.T, a + jitter * np.eye(4))
+
+
+def test_duplicate_points_fit_without_error():
+    bounds = np.array([[0.0, 1.0]])
+    x = np.array([[0.2], [0.2], [0.5], [0.9]])
+    y = np.array([1.0, 1.0, 0.3, -0.2])
+    gp = GaussianProcess(bounds, GPSettings(noise=1e-8)).fit(x, y, np.random.default_rng(0))
+    assert np.all(np.isfinite(gp.predict(np.array([[0.3]]))[0]))

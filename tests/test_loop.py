@@ -1,0 +1,122 @@
+import json
+
+import numpy as np
+import pytest
+from spanbo.campaign import Campaign
+from spanbo.config import from_dict
+from spanbo.loop import Optimizer
+from spanbo.objectives import Cosine, Evaluation
+
+
+def _cfg(**opt):
+    return from_dict(
+        {
+            "seed": 1,
+            "objective": {"kind": "cosine"},
+            "design": {"initial": 10},
+            "optimizer": {"iterations": 6, **opt},
+        }
+    )
+
+
+COSINE = Cosine()
+
+
+def _drive(opt: Optimizer, n: int, f=COSINE):
+    out = []
+    for _ in range(n):
+        p = opt.ask()
+        ev = f(dict(zip(("x1", "x2"), p.x, strict=True)))
+        opt.tell(p.id, ev)
+        out.append((p.phase, p.member, tuple(p.x), ev.value))
+    return out
+
+
+def test_ask_tell_is_deterministic_for_a_seed():
+    a = _drive(Optimizer(_cfg()), 16)
+    b = _drive(Optimizer(_cfg()), 16)
+    assert a == b
+    assert [t[0] for t in a] == ["initial"] * 10 + ["bo"] * 6
+
+
+def test_state_round_trip_continues_exactly():
+    full = _drive(Optimizer(_cfg()), 16)
+    opt = Optimizer(_cfg())
+    first = _drive(opt, 12)
+    state = json.loads(json.dumps(opt.state()))
+    opt2 = Optimizer(_cfg())
+    opt2.load_state(state)
+    rest = _drive(opt2, 4)
+    assert first + rest == full
+
+
+def test_hedge_rewards_are_the_updated_posterior_mean_at_every_candidate():
+    opt = Optimizer(_cfg())
+    _drive(opt, 10)
+    p = opt.ask()
+    opt.tell(p.id, Cosine()(dict(zip(("x1", "x2"), p.x, strict=True))))
+    mu, _ = opt.gp().predict(np.array(p.candidates))
+    assert np.allclose(opt.hedge.gains, mu)  # G^1 = r^1
+    assert p.probabilities[p.member] == 1.0  # n = 1: the largest posterior mean
+    assert p.member == int(np.argmax(p.candidate_means))
+    q = opt.ask()
+    opt.tell(q.id, Cosine()(dict(zip(("x1", "x2"), q.x, strict=True))))
+    mu2, _ = opt.gp().predict(np.array(q.candidates))
+    assert np.allclose(opt.hedge.gains, mu2 + 0.7 * mu)
+
+
+def test_no_point_is_proposed_twice():
+    opt = Optimizer(_cfg())
+    _drive(opt, 16)
+    u = (np.array([o.x for o in opt.s.observations]) + 1) / 2
+    d = np.max(np.abs(u[:, None, :] - u[None, :, :]), axis=2) + np.eye(len(u))
+    assert d.min() > 1e-4
+
+
+def test_pending_points_are_fantasised_so_parallel_proposals_differ():
+    opt = Optimizer(_cfg())
+    _drive(opt, 10)
+    p1, p2, p3 = opt.ask(), opt.ask(), opt.ask()
+    xs = np.array([p1.x, p2.x, p3.x])
+    assert np.min([np.max(np.abs(xs[i] - xs[j])) for i in range(3) for j in range(i)]) > 1e-3
+    for p in (p3, p1, p2):  # results arrive out of order
+        opt.tell(p.id, Cosine()(dict(zip(("x1", "x2"), p.x, strict=True))))
+    assert opt.hedge.updates == 3
+
+
+def test_failed_evaluations_are_kept_out_of_the_surrogate():
+    opt = Optimizer(_cfg())
+    _drive(opt, 10)
+    p = opt.ask()
+    opt.tell(p.id, Evaluation.failed("solver blew up"))
+    x, y = opt.data()
+    assert len(y) == 10 and opt.n_evaluated == 11
+    q = opt.ask()  # the campaign goes on and does not return to the failed point
+    assert np.max(np.abs(np.array(q.x) - np.array(p.x))) > 1e-4
+
+
+def test_stop_at_target_and_budget():
+    cfg = from_dict(
+        {"seed": 0, "design": {"initial": 10}, "optimizer": {"iterations": 50, "target": 0.15}}
+    )
+    res = Campaign(cfg, progress=False).run()
+    assert res.best_value >= 0.15 and res.evaluations < 60
+    cfg = from_dict(
+        {
+            "seed": 0,
+            "design": {"initial": 10},
+            "optimizer": {"iterations": 50, "max_evaluations": 13},
+        }
+    )
+    assert Campaign(cfg, progress=False).run().evaluations == 13
+
+
+@pytest.mark.parametrize("margin", ["standardised", "raw"])
+def test_cosine_distribution_over_seeds(margin):
+    """The study's check problem over eight seeds: none trapped at a local maximum."""
+    best = []
+    for seed in range(8):
+        cfg = from_dict({"seed": seed, "optimizer": {"margin_units": margin}})
+        best.append(Campaign(cfg, progress=False).run().best_value)
+    assert min(best) >= 0.19
+    assert np.median(best) >= 0.1995

@@ -1,0 +1,67 @@
+import sys
+
+import numpy as np
+import pytest
+from spanbo.objectives import Branin, Command, Cosine, Hartmann3, Hartmann6
+
+
+@pytest.mark.parametrize(
+    "cls,xopt",
+    [
+        (Cosine, [0.0, 0.0]),
+        (Branin, [np.pi, 2.275]),
+        (Hartmann3, [0.114614, 0.555649, 0.852547]),
+        (Hartmann6, [0.20169, 0.150011, 0.476874, 0.275332, 0.311652, 0.6573]),
+    ],
+)
+def test_known_maxima(cls, xopt):
+    f = cls()
+    v = f(dict(zip(f.names, xopt, strict=True)))
+    assert v.status == "ok"
+    assert v.value == pytest.approx(cls.optimum, abs=1e-4)
+    rng = np.random.default_rng(0)
+    b = np.array(cls.default_bounds)
+    xs = b[:, 0] + rng.uniform(size=(2000, len(b))) * (b[:, 1] - b[:, 0])
+    assert np.all(cls.f(xs) <= cls.optimum + 1e-9)
+
+
+def test_cosine_formula():
+    assert Cosine.f(np.array([0.2, 0.4]))[0] == pytest.approx(
+        0.1 * (np.cos(np.pi) + np.cos(2 * np.pi)) - 0.2
+    )
+
+
+PY = sys.executable
+
+
+def test_command_reads_a_number_and_json():
+    c = Command(
+        f"{PY} -c \"print('hello'); print({{A}} * 2 + {{k}})\"", ("A", "k"), [(0, 1), (0, 1)]
+    )
+    ev = c({"A": 0.25, "k": 0.125})
+    assert ev.status == "ok" and ev.value == pytest.approx(0.625)
+    c = Command(
+        PY + " -c \"import json; print(json.dumps({{'pf': {A}, 'cd': 0.5}}))\"",
+        ("A",),
+        [(0, 1)],
+        key="pf",
+        sense="min",
+    )
+    ev = c({"A": 0.3})
+    assert ev.value == pytest.approx(-0.3) and ev.info == {"cd": 0.5}
+
+
+def test_command_failures_are_recorded_not_raised():
+    c = Command(
+        PY + " -c \"import sys; sys.stderr.write('solver diverged\\n'); sys.exit(3)\"",
+        ("A",),
+        [(0, 1)],
+    )
+    ev = c({"A": 0.5})
+    assert ev.status == "failed" and "exit code 3" in ev.error and "solver diverged" in ev.error
+    ev = Command(PY + " -c \"print('not a number')\"", ("A",), [(0, 1)])({"A": 0.5})
+    assert ev.status == "failed" and "cannot read" in ev.error
+    ev = Command(PY + ' -c "import time; time.sleep(5)"', ("A",), [(0, 1)], timeout=0.5)({"A": 0.5})
+    assert ev.status == "failed" and "timeout" in ev.error
+    ev = Command("/nonexistent/program {A}", ("A",), [(0, 1)])({"A": 0.5})
+    assert ev.status == "failed" and "cannot run" in ev.error
