@@ -10,7 +10,7 @@
 //! volume-weighted average across one axis, products return to faces by the adjoint
 //! (plain) average. Both are second order on smoothly stretched grids.
 
-use crate::operators::{scale_block, stencil_add, Operators, Weight, PAR_MIN};
+use crate::operators::{stencil_sum, Operators, Term, PAR_MIN};
 use crate::params::FringeParams;
 use rayon::prelude::*;
 
@@ -43,40 +43,67 @@ pub struct ConvectionWork {
     /// `pa[a] = omega_a * <u_{a+1}>`, `pb[a] = omega_a * <u_{a+2}>` on edges `a`.
     pa: Vec<f64>,
     pb: Vec<f64>,
-    face: Vec<f64>,
+    /// Volume-weighted averaging from cells `i-1`, `i` to node `i`, per axis:
+    /// `lo[d][i] = h[i-1] / (2 hs[i])`, `hi[d][i] = h[i] / (2 hs[i])` (interior nodes).
+    lo: [Vec<f64>; 3],
+    hi: [Vec<f64>; 3],
 }
 
 impl ConvectionWork {
     pub fn new(ops: &Operators) -> ConvectionWork {
-        let fmax = ops.faces.blocks.iter().map(|b| b.len()).max().unwrap();
-        ConvectionWork { pa: vec![0.0; ops.edges.len], pb: vec![0.0; ops.edges.len], face: vec![0.0; fmax] }
+        let lo = std::array::from_fn(|d| {
+            let (h, hs) = (ops.widths(d), ops.dual_widths(d));
+            (0..hs.len()).map(|i| if i == 0 || i == h.len() { 0.0 } else { h[i - 1] / (2.0 * hs[i]) }).collect()
+        });
+        let hi = std::array::from_fn(|d| {
+            let (h, hs) = (ops.widths(d), ops.dual_widths(d));
+            (0..hs.len()).map(|i| if i == 0 || i == h.len() { 0.0 } else { h[i] / (2.0 * hs[i]) }).collect()
+        });
+        ConvectionWork { pa: vec![0.0; ops.edges.len], pb: vec![0.0; ops.edges.len], lo, hi }
     }
 }
 
 /// `out[e] = omega[e] * <u_f>` on edge component `a`, the face velocity `u_f`
 /// averaged (volume-weighted) across the axis `g` that separates face and edge.
-fn edge_product(ops: &Operators, a: usize, f: usize, omega: &[f64], u: &[f64], face: &mut [f64], out: &mut [f64]) {
+fn edge_product(ops: &Operators, a: usize, f: usize, omega: &[f64], u: &[f64], lo: &[f64], hi: &[f64], out: &mut [f64]) {
     let g = 3 - a - f;
     let fb = ops.faces.blocks[f];
     let eb = ops.edges.blocks[a];
-    let tmp = &mut face[..fb.len()];
-    tmp.copy_from_slice(ops.faces.comp(u, f));
-    let mut w = [ops.weight(Weight::One, 0), ops.weight(Weight::One, 1), ops.weight(Weight::One, 2)];
-    w[g] = ops.weight(Weight::H, g);
-    scale_block(tmp, &fb, w);
-    out.fill(0.0);
-    let mut sh = [0isize; 3];
-    sh[g] = -1;
-    stencil_add(out, &eb, tmp, &fb, sh, 0.5);
-    stencil_add(out, &eb, tmp, &fb, [0, 0, 0], 0.5);
-    let mut w = [ops.weight(Weight::One, 0), ops.weight(Weight::One, 1), ops.weight(Weight::One, 2)];
-    w[g] = ops.weight(Weight::InvHs, g);
-    scale_block(out, &eb, w);
+    let uf = ops.faces.comp(u, f);
     let om = ops.edges.comp(omega, a);
+    let es = eb.shape;
+    let fs = fb.shape;
+    let stride_g = [1, fs[0], fs[0] * fs[1]][g];
+    let o = eb.origin;
+    let body = |(k, plane): (usize, &mut [f64])| {
+        for j in 0..es[1] {
+            // Face-local index of the edge's "upper" cell (global coordinates: faces
+            // start at the origin).
+            let base = (o[0]) + fs[0] * ((o[1] + j) + fs[1] * (o[2] + k));
+            let row = j * es[0];
+            let orow = &mut plane[row..row + es[0]];
+            let omrow = &om[k * es[0] * es[1] + row..k * es[0] * es[1] + row + es[0]];
+            let uh = &uf[base..base + es[0]];
+            let ul = &uf[base - stride_g..base - stride_g + es[0]];
+            if g == 0 {
+                let (wl, wh) = (&lo[o[0]..o[0] + es[0]], &hi[o[0]..o[0] + es[0]]);
+                for i in 0..es[0] {
+                    orow[i] = omrow[i] * (wl[i] * ul[i] + wh[i] * uh[i]);
+                }
+            } else {
+                let idx = if g == 1 { o[1] + j } else { o[2] + k };
+                let (wl, wh) = (lo[idx], hi[idx]);
+                for i in 0..es[0] {
+                    orow[i] = omrow[i] * (wl * ul[i] + wh * uh[i]);
+                }
+            }
+        }
+    };
+    let slab = es[0] * es[1];
     if out.len() >= PAR_MIN {
-        out.par_iter_mut().zip(om.par_iter()).for_each(|(x, o)| *x *= o);
+        out.par_chunks_mut(slab).enumerate().for_each(body);
     } else {
-        out.iter_mut().zip(om).for_each(|(x, o)| *x *= o);
+        out.chunks_mut(slab).enumerate().for_each(body);
     }
 }
 
@@ -88,8 +115,9 @@ pub fn convection(ops: &Operators, omega: &[f64], u: &[f64], work: &mut Convecti
         let pa = el.split_mut(&mut work.pa);
         let pb = el.split_mut(&mut work.pb);
         for (a, (xa, xb)) in pa.into_iter().zip(pb).enumerate() {
-            edge_product(ops, a, (a + 1) % 3, omega, u, &mut work.face, xa);
-            edge_product(ops, a, (a + 2) % 3, omega, u, &mut work.face, xb);
+            let (f1, f2) = ((a + 1) % 3, (a + 2) % 3);
+            edge_product(ops, a, f1, omega, u, &work.lo[3 - a - f1], &work.hi[3 - a - f1], xa);
+            edge_product(ops, a, f2, omega, u, &work.lo[3 - a - f2], &work.hi[3 - a - f2], xb);
         }
     }
     // (omega x u)_c = omega_a u_b - omega_b u_a, (c, a, b) cyclic:
@@ -97,16 +125,22 @@ pub fn convection(ops: &Operators, omega: &[f64], u: &[f64], work: &mut Convecti
     // omega_b <u_a> = pb[b] (a = b + 2), averaged to face c across a.
     for (c, out) in ops.faces.split_mut(n).into_iter().enumerate() {
         let (a, b) = ((c + 1) % 3, (c + 2) % 3);
-        let ob = &ops.faces.blocks[c];
-        out.fill(0.0);
         let mut eb = [0isize; 3];
         eb[b] = 1;
-        stencil_add(out, ob, el.comp(&work.pa, a), &el.blocks[a], [0, 0, 0], -0.5);
-        stencil_add(out, ob, el.comp(&work.pa, a), &el.blocks[a], eb, -0.5);
         let mut ea = [0isize; 3];
         ea[a] = 1;
-        stencil_add(out, ob, el.comp(&work.pb, b), &el.blocks[b], [0, 0, 0], 0.5);
-        stencil_add(out, ob, el.comp(&work.pb, b), &el.blocks[b], ea, 0.5);
+        let (pa, pb) = (el.comp(&work.pa, a), el.comp(&work.pb, b));
+        let (ba, bb) = (&el.blocks[a], &el.blocks[b]);
+        stencil_sum(
+            out,
+            &ops.faces.blocks[c],
+            &[
+                Term { src: pa, sb: ba, shift: [0, 0, 0], w: -0.5 },
+                Term { src: pa, sb: ba, shift: eb, w: -0.5 },
+                Term { src: pb, sb: bb, shift: [0, 0, 0], w: 0.5 },
+                Term { src: pb, sb: bb, shift: ea, w: 0.5 },
+            ],
+        );
     }
 }
 

@@ -225,6 +225,64 @@ pub(crate) fn stencil_add(out: &mut [f64], ob: &Block, src: &[f64], sb: &Block, 
     }
 }
 
+/// One term of [`stencil_sum`]: `w * src[t + shift]` (global coordinates).
+#[derive(Clone, Copy)]
+pub(crate) struct Term<'a> {
+    pub src: &'a [f64],
+    pub sb: &'a Block,
+    pub shift: [isize; 3],
+    pub w: f64,
+}
+
+/// `out[t] = sum_terms w * src[t + shift]` (terms whose shifted position falls outside
+/// their block contribute zero), in one pass over `out`.
+pub(crate) fn stencil_sum(out: &mut [f64], ob: &Block, terms: &[Term<'_>]) {
+    let os = ob.shape;
+    let slab = os[0] * os[1];
+    if slab == 0 {
+        return;
+    }
+    // Per term: offset d (local), valid i-range.
+    let mut pre = [([0isize; 3], 0usize, 0usize); 8];
+    assert!(terms.len() <= pre.len());
+    for (p, t) in pre.iter_mut().zip(terms) {
+        let d: [isize; 3] = std::array::from_fn(|k| ob.origin[k] as isize + t.shift[k] - t.sb.origin[k] as isize);
+        let i0 = (-d[0]).max(0) as usize;
+        let i1 = (t.sb.shape[0] as isize - d[0]).min(os[0] as isize).max(i0 as isize) as usize;
+        *p = (d, i0, i1);
+    }
+    let body = |(k, plane): (usize, &mut [f64])| {
+        for j in 0..os[1] {
+            let row = &mut plane[j * os[0]..(j + 1) * os[0]];
+            row.fill(0.0);
+            for (t, &(d, i0, i1)) in terms.iter().zip(pre.iter()) {
+                let ss = t.sb.shape;
+                let sk = k as isize + d[2];
+                let sj = j as isize + d[1];
+                if i0 >= i1 || sk < 0 || sk >= ss[2] as isize || sj < 0 || sj >= ss[1] as isize {
+                    continue;
+                }
+                let s0 = ((sj as usize + ss[1] * sk as usize) * ss[0]) as isize + d[0] + i0 as isize;
+                let src = &t.src[s0 as usize..s0 as usize + (i1 - i0)];
+                let o = &mut row[i0..i1];
+                let w = t.w;
+                if w == 1.0 {
+                    o.iter_mut().zip(src).for_each(|(a, b)| *a += *b);
+                } else if w == -1.0 {
+                    o.iter_mut().zip(src).for_each(|(a, b)| *a -= *b);
+                } else {
+                    o.iter_mut().zip(src).for_each(|(a, b)| *a += w * *b);
+                }
+            }
+        }
+    };
+    if out.len() >= PAR_MIN {
+        out.par_chunks_mut(slab).enumerate().for_each(body);
+    } else {
+        out.chunks_mut(slab).enumerate().for_each(body);
+    }
+}
+
 /// Arrays smaller than this are processed on one thread.
 pub(crate) const PAR_MIN: usize = 1 << 15;
 
@@ -441,14 +499,19 @@ impl Operators {
     /// layout these are exactly the boundary-tangential edges, `s = 0`).
     pub fn curl_blocks(&self, sl: &Layout, s: &[f64], ql: &Layout, q: &mut [f64]) {
         for (c, out) in ql.split_mut(q).into_iter().enumerate() {
-            out.fill(0.0);
             let (a, b) = ((c + 1) % 3, (c + 2) % 3);
-            let ob = &ql.blocks[c];
             let (sa, sb) = (sl.comp(s, a), sl.comp(s, b));
-            stencil_add(out, ob, sa, &sl.blocks[a], [0, 0, 0], 1.0);
-            stencil_add(out, ob, sb, &sl.blocks[b], e(a), 1.0);
-            stencil_add(out, ob, sa, &sl.blocks[a], e(b), -1.0);
-            stencil_add(out, ob, sb, &sl.blocks[b], [0, 0, 0], -1.0);
+            let (ba, bb) = (&sl.blocks[a], &sl.blocks[b]);
+            stencil_sum(
+                out,
+                &ql.blocks[c],
+                &[
+                    Term { src: sa, sb: ba, shift: [0, 0, 0], w: 1.0 },
+                    Term { src: sb, sb: bb, shift: e(a), w: 1.0 },
+                    Term { src: sa, sb: ba, shift: e(b), w: -1.0 },
+                    Term { src: sb, sb: bb, shift: [0, 0, 0], w: -1.0 },
+                ],
+            );
         }
     }
 
@@ -456,18 +519,24 @@ impl Operators {
     /// transpose of [`Operators::curl_blocks`]; faces absent from `ql` count as zero).
     pub fn curl_t_blocks(&self, ql: &Layout, q: &[f64], rl: &Layout, r: &mut [f64]) {
         for (ed, out) in rl.split_mut(r).into_iter().enumerate() {
-            out.fill(0.0);
-            let ob = &rl.blocks[ed];
-            // Faces c with a = ed: r_a(x) += q_c(x) - q_c(x - e_b), b = c + 2.
-            let c = (ed + 2) % 3;
-            let b = (c + 2) % 3;
-            stencil_add(out, ob, ql.comp(q, c), &ql.blocks[c], [0, 0, 0], 1.0);
-            stencil_add(out, ob, ql.comp(q, c), &ql.blocks[c], neg(e(b)), -1.0);
-            // Faces c with b = ed: r_b(x) += q_c(x - e_a) - q_c(x), a = c + 1.
-            let c = (ed + 1) % 3;
-            let a = (c + 1) % 3;
-            stencil_add(out, ob, ql.comp(q, c), &ql.blocks[c], neg(e(a)), 1.0);
-            stencil_add(out, ob, ql.comp(q, c), &ql.blocks[c], [0, 0, 0], -1.0);
+            // Faces c1 with a = ed: r_a(x) += q_c1(x) - q_c1(x - e_b), b = c1 + 2.
+            let c1 = (ed + 2) % 3;
+            let b = (c1 + 2) % 3;
+            // Faces c2 with b = ed: r_b(x) += q_c2(x - e_a) - q_c2(x), a = c2 + 1.
+            let c2 = (ed + 1) % 3;
+            let a = (c2 + 1) % 3;
+            let (q1, q2) = (ql.comp(q, c1), ql.comp(q, c2));
+            let (b1, b2) = (&ql.blocks[c1], &ql.blocks[c2]);
+            stencil_sum(
+                out,
+                &rl.blocks[ed],
+                &[
+                    Term { src: q1, sb: b1, shift: [0, 0, 0], w: 1.0 },
+                    Term { src: q1, sb: b1, shift: neg(e(b)), w: -1.0 },
+                    Term { src: q2, sb: b2, shift: neg(e(a)), w: 1.0 },
+                    Term { src: q2, sb: b2, shift: [0, 0, 0], w: -1.0 },
+                ],
+            );
         }
     }
 

@@ -318,3 +318,32 @@ fn poisson_solve_converges_at_second_order() {
     println!("Poisson errors {errs:?}, orders {o1:.3} {o2:.3}");
     assert!((o2 - 2.0).abs() < 0.2, "order {o2}");
 }
+
+#[test]
+fn rotational_convection_conserves_kinetic_energy() {
+    // sum over faces of vol_c u_c N_c = 0 for N = -(omega x u), any s, on a random
+    // stretched grid (closed walls: u_inf = 0).
+    use spanbo_core::fluid::{convection, face_velocity, vorticity, ConvectionWork};
+    let grid = random_grid(41, [8, 7, 9]);
+    let ops = Operators::new(&grid);
+    let mut rng = Rng(3);
+    let s = rng.vec(ops.edges.len);
+    let mut qs = vec![0.0; ops.faces.len];
+    ops.curl(&s, &mut qs);
+    let mut u = vec![0.0; ops.faces.len];
+    face_velocity(&ops, &qs, [0.0; 3], &mut u);
+    let (mut tmp, mut om, mut w) = (vec![0.0; ops.faces.len], vec![0.0; ops.edges.len], vec![0.0; ops.edges.len]);
+    vorticity(&ops, &qs, &mut tmp, &mut om, &mut w);
+    let mut n = vec![0.0; ops.faces.len];
+    let mut work = ConvectionWork::new(&ops);
+    convection(&ops, &om, &u, &mut work, &mut n);
+    // Face volumes: area * dual length = (*2)^-1 * area^2 ... directly: h_a h_b hs_c.
+    let mut vol = vec![1.0; ops.faces.len];
+    ops.scale(&ops.faces, &mut vol, Operators::area_weight);
+    ops.scale(&ops.faces, &mut vol, |c, d| if c == d { spanbo_core::operators::Weight::Hs } else { spanbo_core::operators::Weight::One });
+    let p: f64 = (0..n.len()).map(|i| vol[i] * u[i] * n[i]).sum();
+    let scale: f64 = (0..n.len()).map(|i| (vol[i] * u[i] * n[i]).abs()).sum();
+    println!("energy exchange of the convection term: {p:.2e} (scale {scale:.2e})");
+    assert!(scale > 1.0);
+    assert!(p.abs() < 1e-12 * scale);
+}
