@@ -48,11 +48,6 @@ impl KCoef {
     pub fn poisson() -> KCoef {
         KCoef { a: 1.0, b: 0.0 }
     }
-    /// `1 / (lambda (a + b lambda))`.
-    #[inline(always)]
-    fn inv(&self, lambda: f64) -> f64 {
-        1.0 / (lambda * (self.a + self.b * lambda))
-    }
 }
 
 /// Options of the solver.
@@ -92,6 +87,9 @@ pub struct Axis1d {
     pub l: Mat<f64>,
     /// Diagonal of `B`.
     pub b: Vec<f64>,
+    /// Diagonal and first off-diagonal of the tridiagonal `M`.
+    pub m_diag: Vec<f64>,
+    pub m_off: Vec<f64>,
 }
 
 impl Axis1d {
@@ -116,7 +114,7 @@ impl Axis1d {
         let v = Mat::from_fn(n, n, |i, j| u[(i, j)] / b[i].sqrt());
         let vt = v.transpose().to_owned();
         let l = Mat::from_fn(n, n, |i, j| m(i, j) / b[i]);
-        Ok(Axis1d { lambda, v, vt, l, b })
+        Ok(Axis1d { lambda, v, vt, l, b, m_diag: m_diag.to_vec(), m_off: m_off.to_vec() })
     }
 }
 
@@ -135,7 +133,7 @@ pub struct FdmSolver {
 /// Work arrays of a solve, sized once for given input/output layouts and batch size.
 #[derive(Clone, Debug)]
 pub struct FdmWorkspace {
-    buf: [Vec<f64>; 2],
+    buf: [Vec<f64>; 3],
     rhs: usize,
 }
 
@@ -143,7 +141,7 @@ impl FdmWorkspace {
     /// Buffers for solves of up to `rhs` right-hand sides at once.
     pub fn new(solver: &FdmSolver, rhs: usize) -> FdmWorkspace {
         let m = solver.layout.blocks.iter().map(|b| b.len()).max().unwrap() * rhs.max(1);
-        FdmWorkspace { buf: [vec![0.0; m], vec![0.0; m]], rhs: rhs.max(1) }
+        FdmWorkspace { buf: [vec![0.0; m], vec![0.0; m], vec![0.0; m]], rhs: rhs.max(1) }
     }
     /// Largest batch these buffers hold.
     pub fn max_rhs(&self) -> usize {
@@ -195,23 +193,117 @@ fn apply_axis(a: MatRef<'_, f64>, d: usize, src: &[f64], shape: [usize; 3], m: u
     }
 }
 
-/// The axis order (a permutation) that minimises the flops of transforming shape
-/// `from` into shape `to`, one axis at a time; returns it and its flop count.
-fn best_order(from: [usize; 3], to: [usize; 3]) -> ([usize; 3], f64) {
-    const PERMS: [[usize; 3]; 6] = [[0, 1, 2], [0, 2, 1], [1, 0, 2], [1, 2, 0], [2, 0, 1], [2, 1, 0]];
-    let mut best = (PERMS[0], f64::INFINITY);
-    for p in PERMS {
+/// The cheaper of the two orders (x then y, or y then x) of transforming the first
+/// two axes of `from` into `to` (the z extent is carried along); returns the order
+/// and its flops.
+fn best_order2(from: [usize; 3], to: [usize; 3]) -> ([usize; 2], f64) {
+    let cost = |first: usize, second: usize| {
         let mut s = from.map(|x| x as f64);
-        let mut cost = 0.0;
-        for &d in &p {
-            cost += 2.0 * s[0] * s[1] * s[2] * to[d] as f64;
-            s[d] = to[d] as f64;
-        }
-        if cost < best.1 {
-            best = (p, cost);
+        let mut c = 2.0 * s[0] * s[1] * s[2] * to[first] as f64;
+        s[first] = to[first] as f64;
+        c += 2.0 * s[0] * s[1] * s[2] * to[second] as f64;
+        c
+    };
+    let (c01, c10) = (cost(0, 1), cost(1, 0));
+    if c01 <= c10 {
+        ([0, 1], c01)
+    } else {
+        ([1, 0], c10)
+    }
+}
+
+/// Copies z-planes `lo..lo+n` of `src` (`nz` planes per right-hand side) into `dst`.
+fn restrict_z(src: &[f64], dst: &mut [f64], plane: usize, nz: usize, lo: usize, n: usize, m: usize) {
+    for r in 0..m {
+        for k in 0..n {
+            let s = (r * nz + lo + k) * plane;
+            let d = (r * n + k) * plane;
+            dst[d..d + plane].copy_from_slice(&src[s..s + plane]);
         }
     }
-    best
+}
+
+/// Solves, for every spectral pair `(p, q)` of the x-y planes of `data` (shape
+/// `[n0, n1, n2]`), the z-line problem `T1 B^-1 T2 x = r` in place:
+/// `T1 = mu B + M`, `T2 = (a + b mu) B + b M`, `mu = lx[p] + ly[q]` (Thomas
+/// algorithm, one x-row of lines at a time, vectorised along x); `cp` is scratch.
+fn line_solves(coef: KCoef, lx: &[f64], ly: &[f64], az: &Axis1d, n: [usize; 3], data: &mut [f64], cp: &mut [f64]) {
+    let plane = n[0] * n[1];
+    let (n0, nz) = (n[0], n[2]);
+    let (bz, md, mo) = (&az.b, &az.m_diag, &az.m_off);
+    let data_ptr = SyncPtr(data.as_mut_ptr());
+    let cp_ptr = SyncPtr(cp.as_mut_ptr());
+    let (a, b) = (coef.a, coef.b);
+    (0..n[1]).into_par_iter().for_each(|q| {
+        // Safety: row q of every plane is touched by this iteration only.
+        let at = |p: &SyncPtr, k: usize| unsafe { std::slice::from_raw_parts_mut(p.get().add(k * plane + q * n0), n0) };
+        let lq = ly[q];
+        let mo_at = |k: usize| if k + 1 < nz { mo[k] } else { 0.0 };
+        // T1 x = r: forward elimination (cp holds the modified super-diagonal).
+        for k in 0..nz {
+            let (d, c) = (at(&data_ptr, k), at(&cp_ptr, k));
+            let on = mo_at(k);
+            if k == 0 {
+                for p in 0..n0 {
+                    let inv = 1.0 / ((lx[p] + lq) * bz[0] + md[0]);
+                    c[p] = on * inv;
+                    d[p] *= inv;
+                }
+            } else {
+                let (dp, cpp) = (at(&data_ptr, k - 1), at(&cp_ptr, k - 1));
+                let o = mo[k - 1];
+                for p in 0..n0 {
+                    let inv = 1.0 / ((lx[p] + lq) * bz[k] + md[k] - o * cpp[p]);
+                    c[p] = on * inv;
+                    d[p] = (d[p] - o * dp[p]) * inv;
+                }
+            }
+        }
+        for k in (0..nz - 1).rev() {
+            let (d, c, dn) = (at(&data_ptr, k), at(&cp_ptr, k), at(&data_ptr, k + 1));
+            for p in 0..n0 {
+                d[p] -= c[p] * dn[p];
+            }
+        }
+        // Multiply by B, then T2 x = r.
+        for k in 0..nz {
+            let (d, c) = (at(&data_ptr, k), at(&cp_ptr, k));
+            let bk = bz[k];
+            let on = b * mo_at(k);
+            if k == 0 {
+                for p in 0..n0 {
+                    let inv = 1.0 / ((a + b * (lx[p] + lq)) * bk + b * md[0]);
+                    c[p] = on * inv;
+                    d[p] *= bk * inv;
+                }
+            } else {
+                let (dp, cpp) = (at(&data_ptr, k - 1), at(&cp_ptr, k - 1));
+                let o = b * mo[k - 1];
+                for p in 0..n0 {
+                    let inv = 1.0 / ((a + b * (lx[p] + lq)) * bk + b * md[k] - o * cpp[p]);
+                    c[p] = on * inv;
+                    d[p] = (d[p] * bk - o * dp[p]) * inv;
+                }
+            }
+        }
+        for k in (0..nz - 1).rev() {
+            let (d, c, dn) = (at(&data_ptr, k), at(&cp_ptr, k), at(&data_ptr, k + 1));
+            for p in 0..n0 {
+                d[p] -= c[p] * dn[p];
+            }
+        }
+    });
+}
+
+/// A raw pointer shared by the line-solve rows (each writes a disjoint range).
+#[derive(Clone, Copy)]
+struct SyncPtr(*mut f64);
+unsafe impl Send for SyncPtr {}
+unsafe impl Sync for SyncPtr {}
+impl SyncPtr {
+    fn get(&self) -> *mut f64 {
+        self.0
+    }
 }
 
 impl FdmSolver {
@@ -299,6 +391,12 @@ impl FdmSolver {
     /// must lie inside the interior edges (e.g. [`FdmSolver::layout`] itself, or
     /// [`Layout::box_edges`]). Entries of the full right-hand side outside `in_l` are
     /// taken as zero. Does not allocate.
+    ///
+    /// Per component: dense transforms `V^T` along x and y (restricted to the input
+    /// rows), then along z, per spectral pair `(p, q)` with `mu = lambda_x + lambda_y`,
+    /// the line problem `T1 B_z^-1 T2 s = r` with the tridiagonals
+    /// `T1 = mu B_z + M_z`, `T2 = (a + b mu) B_z + b M_z` (two Thomas sweeps, exact),
+    /// then `V` along y and x (restricted to the output rows).
     pub fn solve_blocks(
         &self,
         coef: KCoef,
@@ -311,7 +409,7 @@ impl FdmSolver {
     ) -> Result<SolveInfo, SolverError> {
         check_len("solve right-hand side", in_l.len * m, rhs.len())?;
         check_len("solve output", out_l.len * m, out.len())?;
-        require(m <= work.rhs, "batch size", m as f64, "must not exceed the workspace's max_rhs")?;
+        require(m >= 1 && m <= work.rhs, "batch size", m as f64, "must be in 1..=workspace max_rhs")?;
         require(coef.a >= 0.0 && coef.b >= 0.0 && coef.a + coef.b > 0.0, "K coefficients", coef.a, "need a, b >= 0, not both 0")?;
         let par = self.par();
         let mut flops = 0.0;
@@ -320,75 +418,97 @@ impl FdmSolver {
             let (olo, oshape) = self.ranges(out_l, c)?;
             let full = self.layout.blocks[c].shape;
             let ax = &self.axes[c];
-            let [b0, b1] = &mut work.buf;
-            // Gather the component into a contiguous [shape, m] array.
+            let [b0, b1, b2] = &mut work.buf;
             let ilen = ishape[0] * ishape[1] * ishape[2];
             let olen = oshape[0] * oshape[1] * oshape[2];
             let in_off = in_l.blocks[c].offset;
             let out_off = out_l.blocks[c].offset;
-            let direct_in = m == 1;
-            if !direct_in {
-                for r in 0..m {
-                    let s = r * in_l.len + in_off;
-                    b1[r * ilen..(r + 1) * ilen].copy_from_slice(&rhs[s..s + ilen]);
-                }
-            }
-            // Forward: V^T restricted to the input rows.
-            let (order, f1) = best_order(ishape, full);
-            let mut shape = ishape;
-            // `cur_is_b0`: the data lives in b0 (else in b1, or in `rhs` before step 0).
-            let mut cur_is_b0 = false;
-            for (step, &d) in order.iter().enumerate() {
-                let a = ax[d].vt.as_ref().submatrix(0, ilo[d], full[d], ishape[d]);
-                if step == 0 && direct_in {
-                    apply_axis(a, d, &rhs[in_off..in_off + ilen], shape, m, &mut b0[..], false, par);
-                    cur_is_b0 = true;
-                } else if cur_is_b0 {
-                    apply_axis(a, d, &b0[..], shape, m, &mut b1[..], false, par);
-                    cur_is_b0 = false;
-                } else {
-                    apply_axis(a, d, &b1[..], shape, m, &mut b0[..], false, par);
-                    cur_is_b0 = true;
-                }
-                shape[d] = full[d];
-            }
-            // Spectral scaling.
+            let direct = m == 1;
+            // (1) Forward V^T along x and y; the data ends in b1 with shape
+            // [n0, n1, ishape2] x m.
+            let mid = [full[0], full[1], ishape[2]];
+            let (order, f1) = best_order2(ishape, mid);
             {
-                let data: &mut [f64] = if cur_is_b0 { &mut b0[..] } else { &mut b1[..] };
-                let (l0, l1, l2) = (&ax[0].lambda, &ax[1].lambda, &ax[2].lambda);
-                let n0 = full[0];
-                let slab = full[0] * full[1];
-                data[..slab * full[2] * m].par_chunks_mut(slab).enumerate().for_each(|(kr, plane)| {
-                    let k = kr % full[2];
-                    for j in 0..full[1] {
-                        let ljk = l1[j] + l2[k];
-                        for (v, li) in plane[j * n0..(j + 1) * n0].iter_mut().zip(l0) {
-                            *v *= coef.inv(li + ljk);
-                        }
-                    }
-                });
-            }
-            // Inverse: V restricted to the output rows.
-            let (order2, f2) = best_order(full, oshape);
-            let direct_out = m == 1;
-            for (step, &d) in order2.iter().enumerate() {
-                let a = ax[d].v.as_ref().submatrix(olo[d], 0, oshape[d], full[d]);
-                let last = step == 2;
-                if last && direct_out {
-                    let src: &[f64] = if cur_is_b0 { &b0[..] } else { &b1[..] };
-                    apply_axis(a, d, src, shape, m, &mut out[out_off..out_off + olen], false, par);
+                let src: &[f64] = if direct {
+                    &rhs[in_off..in_off + ilen]
                 } else {
-                    let (src, dst): (&[f64], &mut [f64]) = if cur_is_b0 { (&b0[..], &mut b1[..]) } else { (&b1[..], &mut b0[..]) };
-                    apply_axis(a, d, src, shape, m, dst, false, par);
-                    cur_is_b0 = !cur_is_b0;
-                }
-                shape[d] = oshape[d];
+                    for r in 0..m {
+                        let s = r * in_l.len + in_off;
+                        b1[r * ilen..(r + 1) * ilen].copy_from_slice(&rhs[s..s + ilen]);
+                    }
+                    &b1[..]
+                };
+                let mut shape = ishape;
+                let d = order[0];
+                let a = ax[d].vt.as_ref().submatrix(0, ilo[d], full[d], ishape[d]);
+                apply_axis(a, d, src, shape, m, b0, false, par);
+                shape[d] = full[d];
+                let d = order[1];
+                let a = ax[d].vt.as_ref().submatrix(0, ilo[d], full[d], ishape[d]);
+                apply_axis(a, d, b0, shape, m, b1, false, par);
             }
-            if !direct_out {
-                let src: &[f64] = if cur_is_b0 { &b0[..] } else { &b1[..] };
+            // (2) Embed the z-range into full lines (b1 -> b0 if restricted).
+            let plane = full[0] * full[1];
+            let zfull = ishape[2] == full[2];
+            let (lines, scratch): (&mut [f64], &mut [f64]) = if zfull {
+                (&mut b1[..plane * full[2] * m], &mut b0[..])
+            } else {
+                let dst = &mut b0[..plane * full[2] * m];
+                dst.fill(0.0);
                 for r in 0..m {
-                    let s = r * out_l.len + out_off;
-                    out[s..s + olen].copy_from_slice(&src[r * olen..(r + 1) * olen]);
+                    for k in 0..ishape[2] {
+                        let sidx = (r * ishape[2] + k) * plane;
+                        let didx = (r * full[2] + ilo[2] + k) * plane;
+                        dst[didx..didx + plane].copy_from_slice(&b1[sidx..sidx + plane]);
+                    }
+                }
+                (dst, &mut b2[..])
+            };
+            // (3) Tridiagonal line solves along z, per right-hand side.
+            let (lx, ly) = (&ax[0].lambda, &ax[1].lambda);
+            let az = &ax[2];
+            for r in 0..m {
+                let block = &mut lines[r * plane * full[2]..(r + 1) * plane * full[2]];
+                let cp = &mut scratch[r * plane * full[2]..(r + 1) * plane * full[2]];
+                line_solves(coef, lx, ly, az, full, block, cp);
+            }
+            flops += (16.0 * plane as f64 * full[2] as f64) * m as f64;
+            // (4) Restrict the z-range to the output (into b2 or b1), then V along y, x.
+            let (order2, f2) = best_order2([full[0], full[1], oshape[2]], oshape);
+            {
+                let zout_full = oshape[2] == full[2];
+                let (src, free_a, free_b): (&[f64], &mut [f64], &mut [f64]) = if zfull {
+                    // Data in b1; b0 is scratch (cp), b2 free.
+                    if zout_full {
+                        (&b1[..], &mut b0[..], &mut b2[..])
+                    } else {
+                        restrict_z(&b1[..], b2, plane, full[2], olo[2], oshape[2], m);
+                        (&b2[..], &mut b0[..], &mut b1[..])
+                    }
+                } else {
+                    // Data in b0; b2 is scratch, b1 free.
+                    if zout_full {
+                        (&b0[..], &mut b1[..], &mut b2[..])
+                    } else {
+                        restrict_z(&b0[..], b1, plane, full[2], olo[2], oshape[2], m);
+                        (&b1[..], &mut b2[..], &mut b0[..])
+                    }
+                };
+                let mut shape = [full[0], full[1], oshape[2]];
+                let d = order2[0];
+                let a = ax[d].v.as_ref().submatrix(olo[d], 0, oshape[d], full[d]);
+                apply_axis(a, d, src, shape, m, free_a, false, par);
+                shape[d] = oshape[d];
+                let d = order2[1];
+                let a = ax[d].v.as_ref().submatrix(olo[d], 0, oshape[d], full[d]);
+                if direct {
+                    apply_axis(a, d, free_a, shape, m, &mut out[out_off..out_off + olen], false, par);
+                } else {
+                    apply_axis(a, d, free_a, shape, m, free_b, false, par);
+                    for r in 0..m {
+                        let s = r * out_l.len + out_off;
+                        out[s..s + olen].copy_from_slice(&free_b[r * olen..(r + 1) * olen]);
+                    }
                 }
             }
             flops += (f1 + f2) * m as f64;
