@@ -53,6 +53,15 @@ impl PlateParams {
             ..Default::default()
         }
     }
+    /// The same plate moved so that its mid-chord, mid-span point is at the origin.
+    pub fn centred(self) -> Self {
+        let e = self.chord_dir();
+        let le = [-0.5 * self.chord * e[0], -0.5 * self.chord * e[1], 0.0];
+        PlateParams {
+            leading_edge: le,
+            ..self
+        }
+    }
     /// Unit vector along the chord, from leading to trailing edge.
     pub fn chord_dir(&self) -> [f64; 3] {
         [self.alpha.cos(), -self.alpha.sin(), 0.0]
@@ -207,6 +216,18 @@ mod tests {
         for p in &b.points {
             assert!(p[0] >= -1e-15 && p[1] <= 1e-15);
         }
+    }
+
+    #[test]
+    fn centred_plate_has_its_mid_chord_at_the_origin() {
+        let p = PlateParams::with_alpha_deg(30.0).centred();
+        let (lo, hi) = p.bounding_box();
+        for d in 0..3 {
+            assert!((lo[d] + hi[d]).abs() < 1e-15, "axis {d}: {lo:?} {hi:?}");
+        }
+        let b = Body::flat_plate(&p, 0.1).unwrap();
+        let mid = b.points[b.n_chord / 2 + b.n_chord * (b.n_span / 2)];
+        assert!(mid.iter().all(|v| v.abs() < 1e-15), "{mid:?}");
     }
 
     #[test]

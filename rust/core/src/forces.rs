@@ -413,3 +413,33 @@ pub fn summarize(
         change,
     })
 }
+
+/// Force history of a run: the force of the fluid on the body after every step.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ForceRecord {
+    /// Times at the end of the steps.
+    pub t: Vec<f64>,
+    /// `F = -rho sum_l w_l f_l` at those times (`rho = 1`).
+    pub force: Vec<[f64; 3]>,
+}
+
+impl ForceRecord {
+    /// Appends one sample.
+    pub fn push(&mut self, t: f64, force: [f64; 3]) {
+        self.t.push(t);
+        self.force.push(force);
+    }
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.t.len()
+    }
+    /// True if empty.
+    pub fn is_empty(&self) -> bool {
+        self.t.is_empty()
+    }
+    /// `[C_D, C_L, C_S]` histories.
+    pub fn coefficients(&self, r: &Reference) -> [Vec<f64>; 3] {
+        let c: Vec<[f64; 3]> = self.force.iter().map(|&f| coefficients(f, r)).collect();
+        std::array::from_fn(|k| c.iter().map(|v| v[k]).collect())
+    }
+}

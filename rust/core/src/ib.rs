@@ -49,14 +49,20 @@
 //! `f = W^-1 S^-1 b`. The product `g = W f = S^-1 b` (what is spread, and what sums to the
 //! force) does not depend on the choice of surface weights.
 
-use crate::body::Body;
+use crate::body::{Body, PlateParams};
 use crate::delta::Kernel;
+use crate::error::SolverError;
+use crate::fdm::{FdmSolver, FdmWorkspace, KCoef};
+use crate::forces::{body_force, ForceRecord};
 use crate::grid::{count, lin, Grid};
+use crate::operators::{CellBox, Layout, Operators};
+use crate::simulation::{Correction, ForcingSystem};
 use faer::linalg::triangular_solve::{
     solve_lower_triangular_in_place, solve_upper_triangular_in_place,
 };
 use faer::{Mat, MatMut, Par};
 use rayon::prelude::*;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 /// What the fluid solver provides to build the force system.
@@ -327,7 +333,8 @@ impl Interpolation {
     pub fn new(grid: &Grid, body: &Body, kernel: Kernel) -> Result<Interpolation, IbError> {
         let n_points = body.n_points();
         let offs = face_offsets(grid);
-        let w = kernel.width() as isize;
+        // Cells on each side of a point's cell that its stencil can reach.
+        let w = kernel.support().ceil() as isize;
         // Kernel scale per point and axis, checking uniformity around the point.
         let mut scales = vec![[0.0f64; 3]; n_points];
         for (l, x) in body.points.iter().enumerate() {
@@ -340,7 +347,7 @@ impl Interpolation {
                     axis: d,
                     position: x[d],
                 };
-                let (lo, hi) = (cell - w - 1, cell + w + 1);
+                let (lo, hi) = (cell - w, cell + w);
                 if cell < 0 || lo < 1 || hi > n as isize - 2 {
                     return Err(err);
                 }
@@ -384,7 +391,7 @@ impl Interpolation {
                 for d in 0..3 {
                     let ax = &grid.axes[d];
                     let cell = ax.nodes.partition_point(|&v| v <= x[d]) as isize - 1;
-                    for i in (cell - w - 1)..=(cell + w + 1) {
+                    for i in (cell - w)..=(cell + w + 1) {
                         let i = i as usize;
                         let xf = if d == c { ax.nodes[i] } else { ax.center(i) };
                         let p = kernel.phi((xf - x[d]) / hs[d]);
@@ -419,7 +426,24 @@ impl Interpolation {
         let weights: Vec<f64> = (0..n_points)
             .map(|l| body.area_weights[l] * (scales[l][0] * scales[l][1] * scales[l][2]).cbrt())
             .collect();
-        // Transpose with the weights folded in: H = E^T W.
+        Ok(Self::from_rows(
+            n_points, offs[3], kernel, hmean, row_ptr, cols, vals, weights,
+        ))
+    }
+
+    /// Completes the operator from the rows of `E`: the transpose `H = E^T W`.
+    #[allow(clippy::too_many_arguments)]
+    fn from_rows(
+        n_points: usize,
+        n_faces: usize,
+        kernel: Kernel,
+        h: f64,
+        row_ptr: Vec<usize>,
+        cols: Vec<usize>,
+        vals: Vec<f64>,
+        weights: Vec<f64>,
+    ) -> Interpolation {
+        let nnz = vals.len();
         let mut trip: Vec<(usize, usize, f64)> = Vec::with_capacity(nnz);
         for r in 0..3 * n_points {
             let wl = weights[r % n_points];
@@ -433,24 +457,23 @@ impl Interpolation {
         let mut t_rows = Vec::with_capacity(nnz);
         let mut t_vals = Vec::with_capacity(nnz);
         for (e, &(f, r, v)) in trip.iter().enumerate() {
-            if e > 0 && trip[e - 1].0 != f {
-                t_ptr.push(t_rows.len());
-            }
             if e == 0 || trip[e - 1].0 != f {
+                if e > 0 {
+                    t_ptr.push(t_rows.len());
+                }
                 t_faces.push(f);
             }
             t_rows.push(r);
             t_vals.push(v);
         }
-        t_ptr.push(t_rows.len());
-        if t_faces.is_empty() {
-            t_ptr = vec![0];
+        if !t_faces.is_empty() {
+            t_ptr.push(t_rows.len());
         }
-        Ok(Interpolation {
+        Interpolation {
             n_points,
-            n_faces: offs[3],
+            n_faces,
             kernel,
-            h: hmean,
+            h,
             row_ptr,
             cols,
             vals,
@@ -459,7 +482,40 @@ impl Interpolation {
             t_ptr,
             t_rows,
             t_vals,
-        })
+        }
+    }
+
+    /// The same operators on another face numbering (a subset of the faces, e.g. those
+    /// of a box of cells): `map(f)` is the new index of global face `f`, `n_faces` the new
+    /// length of a face vector. Errors if a stencil face has no new index.
+    pub fn restricted(
+        &self,
+        n_faces: usize,
+        map: impl Fn(usize) -> Option<usize>,
+    ) -> Result<Interpolation, IbError> {
+        let mut cols = Vec::with_capacity(self.cols.len());
+        for &f in &self.cols {
+            match map(f) {
+                Some(i) if i < n_faces => cols.push(i),
+                _ => {
+                    return Err(IbError::DimensionMismatch {
+                        what: "a stencil face outside the restricted faces",
+                        expected: n_faces,
+                        got: f,
+                    })
+                }
+            }
+        }
+        Ok(Self::from_rows(
+            self.n_points,
+            n_faces,
+            self.kernel,
+            self.h,
+            self.row_ptr.clone(),
+            cols,
+            self.vals.clone(),
+            self.weights.clone(),
+        ))
     }
 
     /// Number of Lagrangian points `N`.
@@ -902,5 +958,345 @@ impl IbSystem {
             info,
             par: IbParams::default().par,
         })
+    }
+}
+
+/// The smallest uniform box `(lo, hi)` that holds `plate` and the delta support of its
+/// points at spacing `h`: the plate's bounding box grown by `(ceil(support) + 1) h`.
+pub fn required_uniform_box(plate: &PlateParams, kernel: Kernel, h: f64) -> ([f64; 3], [f64; 3]) {
+    let (lo, hi) = plate.bounding_box();
+    let m = (kernel.support().ceil() + 1.0) * h;
+    (lo.map(|v| v - m), hi.map(|v| v + m))
+}
+
+/// The global face `f` (layout of [`face_offsets`]) as (component, grid index).
+fn decode_face(grid: &Grid, offs: &[usize; 4], f: usize) -> (usize, [usize; 3]) {
+    let c = (0..3)
+        .find(|&c| f < offs[c + 1])
+        .expect("face index out of range");
+    let s = grid.face_shape(c);
+    let r = f - offs[c];
+    (c, [r % s[0], (r / s[0]) % s[1], r / (s[0] * s[1])])
+}
+
+/// The smallest box of cells whose faces hold every face the stencils touch.
+fn support_box(grid: &Grid, interp: &Interpolation) -> Result<CellBox, IbError> {
+    let offs = face_offsets(grid);
+    let (mut lo, mut hi) = ([usize::MAX; 3], [0usize; 3]);
+    for &f in interp.support_faces() {
+        let (c, g) = decode_face(grid, &offs, f);
+        for d in 0..3 {
+            lo[d] = lo[d].min(g[d]);
+            hi[d] = hi[d].max(if d == c { g[d] } else { g[d] + 1 });
+        }
+    }
+    CellBox::new(grid, lo, hi).ok_or(IbError::SupportOutsideUniformBox {
+        point: 0,
+        axis: (0..3)
+            .find(|&d| lo[d] < 1 || hi[d] >= grid.cells()[d])
+            .unwrap_or(0),
+        position: f64::NAN,
+    })
+}
+
+/// Fingerprint of the fluid solver's `K = *1 Delta_1 (a + b Delta_1)` on `grid`.
+pub fn operator_fingerprint(grid: &Grid, coef: KCoef) -> u64 {
+    let mut h = Fnv64::new();
+    h.write_str("fdm K = *1 Delta_1 (a + b Delta_1), interior edges, Coulomb gauge");
+    h.write_u64(grid_fingerprint(grid));
+    h.write_f64(coef.a);
+    h.write_f64(coef.b);
+    h.finish()
+}
+
+/// The fluid solver's `K` restricted to the edges and faces of a box of cells around the
+/// body: `solve_k_batch` is `R K^-1 R^T` (exact, see [`FdmSolver::solve_box_batch`]), and
+/// `C`, `C^T` between box edges and box faces are exact on the faces the stencils touch.
+pub struct FdmBoxOperator<'a> {
+    ops: &'a Operators,
+    fdm: &'a FdmSolver,
+    coef: KCoef,
+    cell_box: CellBox,
+    edges: Layout,
+    faces: Layout,
+    offs: [usize; 4],
+    work: Mutex<FdmWorkspace>,
+    max_rhs: usize,
+}
+
+impl<'a> FdmBoxOperator<'a> {
+    /// The operator on the smallest box holding the stencils of `interp`; batches of up to
+    /// `max_rhs` right-hand sides (the workspace holds `2 max_rhs` interior-edge blocks).
+    pub fn new(
+        ops: &'a Operators,
+        fdm: &'a FdmSolver,
+        coef: KCoef,
+        interp: &Interpolation,
+        max_rhs: usize,
+    ) -> Result<FdmBoxOperator<'a>, IbError> {
+        let cell_box = support_box(&ops.grid, interp)?;
+        let max_rhs = max_rhs.max(1);
+        Ok(FdmBoxOperator {
+            ops,
+            fdm,
+            coef,
+            cell_box,
+            edges: Layout::box_edges(&cell_box),
+            faces: Layout::box_faces(&cell_box),
+            offs: face_offsets(&ops.grid),
+            work: Mutex::new(FdmWorkspace::new(fdm, max_rhs)),
+            max_rhs,
+        })
+    }
+    /// The box of cells.
+    pub fn cell_box(&self) -> CellBox {
+        self.cell_box
+    }
+}
+
+impl StreamOperator for FdmBoxOperator<'_> {
+    fn n_edges(&self) -> usize {
+        self.edges.len
+    }
+    fn n_faces(&self) -> usize {
+        self.faces.len
+    }
+    fn face_index(&self, face: usize) -> Option<usize> {
+        if face >= self.offs[3] {
+            return None;
+        }
+        let (c, g) = decode_face(&self.ops.grid, &self.offs, face);
+        self.faces.blocks[c].index(g)
+    }
+    fn curl(&self, s: &[f64], q: &mut [f64]) {
+        self.ops.curl_blocks(&self.edges, s, &self.faces, q);
+    }
+    fn curl_t(&self, q: &[f64], s: &mut [f64]) {
+        self.ops.curl_t_blocks(&self.faces, q, &self.edges, s);
+    }
+    fn max_batch(&self) -> usize {
+        self.max_rhs
+    }
+    fn solve_k_batch(&self, rhs: &[f64], out: &mut [f64], m: usize) -> Result<(), IbError> {
+        let mut work = self
+            .work
+            .lock()
+            .map_err(|_| IbError::Operator("workspace poisoned".into()))?;
+        self.fdm
+            .solve_box_batch(self.coef, &self.edges, rhs, out, m, &mut work)
+            .map(|_| ())
+            .map_err(|e| IbError::Operator(e.to_string()))
+    }
+    fn fingerprint(&self) -> u64 {
+        operator_fingerprint(&self.ops.grid, self.coef)
+    }
+}
+
+/// Parameters of [`ImmersedBoundary::build`].
+#[derive(Clone, Copy, Debug)]
+pub struct ImmersedBoundaryParams {
+    pub kernel: Kernel,
+    /// Force-system build parameters.
+    pub build: IbParams,
+    /// Memory for the batched `K` solves' workspace, in bytes.
+    pub solve_bytes: usize,
+}
+
+impl Default for ImmersedBoundaryParams {
+    fn default() -> Self {
+        ImmersedBoundaryParams {
+            kernel: Kernel::default(),
+            build: IbParams::default(),
+            solve_bytes: 256 << 20,
+        }
+    }
+}
+
+/// The immersed boundary as the fluid solver's implicit forcing.
+///
+/// In each stage, after `s* = K^-1 rhs` ([`ForcingSystem::correct`]):
+/// `u* = E C s* + u_inf` at the points (exact for the uniform `u_inf`: `sum phi = 1`),
+/// `f = Q^-1 (U_b - u*)` with `U_b = 0` (the points are at rest in the plate frame), and
+/// `s = s* + K^-1 C^T H f`, so that on return `E (C s + q_inf) = U_b` to the accuracy of
+/// the factorised solve. All of it works on the box of cells around the body; the last
+/// solve returns `s` on all interior edges.
+///
+/// The force of the fluid on the body after each step, `-sum_l w_l sum_k f_l^(k)` summed
+/// over the stages `k` of the step (each stage's force acts over the whole `dt` of its
+/// stage equation), is appended to [`ImmersedBoundary::record`].
+pub struct ImmersedBoundary {
+    /// `E` and `H` on the box faces.
+    interp: Interpolation,
+    systems: Vec<(KCoef, IbSystem)>,
+    cell_box: CellBox,
+    edges: Layout,
+    faces: Layout,
+    box_s: Vec<f64>,
+    box_q: Vec<f64>,
+    u: Vec<f64>,
+    f: Vec<f64>,
+    f_step: Vec<f64>,
+    record: Arc<Mutex<ForceRecord>>,
+    last_slip: f64,
+}
+
+impl ImmersedBoundary {
+    /// Builds and factorises the force system for every stage operator in `coefs`
+    /// (see [`crate::simulation::Simulation::stage_coefs`]).
+    pub fn build(
+        ops: &Operators,
+        fdm: &FdmSolver,
+        coefs: &[KCoef],
+        body: &Body,
+        params: &ImmersedBoundaryParams,
+    ) -> Result<ImmersedBoundary, IbError> {
+        let interp = Interpolation::new(&ops.grid, body, params.kernel)?;
+        let block = fdm.layout.blocks.iter().map(|b| b.len()).max().unwrap_or(1);
+        let max_rhs = (params.solve_bytes / (16 * block.max(1))).clamp(1, 256);
+        let mut systems = Vec::with_capacity(coefs.len());
+        for &coef in coefs {
+            let op = FdmBoxOperator::new(ops, fdm, coef, &interp, max_rhs)?;
+            let sys = IbSystem::build_with(&ops.grid, body, params.kernel, &op, &params.build)?;
+            systems.push((coef, sys));
+        }
+        Self::from_systems(ops, body, params.kernel, systems)
+    }
+
+    /// Assembles the forcing from already factorised systems (for example rebuilt from a
+    /// cache with [`IbSystem::from_factor`] and [`operator_fingerprint`]).
+    pub fn from_systems(
+        ops: &Operators,
+        body: &Body,
+        kernel: Kernel,
+        systems: Vec<(KCoef, IbSystem)>,
+    ) -> Result<ImmersedBoundary, IbError> {
+        let global = Interpolation::new(&ops.grid, body, kernel)?;
+        for (coef, sys) in &systems {
+            let want = IbKey::new(
+                &ops.grid,
+                body,
+                kernel,
+                operator_fingerprint(&ops.grid, *coef),
+            );
+            if sys.key() != want {
+                return Err(IbError::KeyMismatch {
+                    expected: want.to_hex(),
+                    got: sys.key().to_hex(),
+                });
+            }
+        }
+        let cell_box = support_box(&ops.grid, &global)?;
+        let edges = Layout::box_edges(&cell_box);
+        let faces = Layout::box_faces(&cell_box);
+        let offs = face_offsets(&ops.grid);
+        let interp = global.restricted(faces.len, |f| {
+            let (c, g) = decode_face(&ops.grid, &offs, f);
+            faces.blocks[c].index(g)
+        })?;
+        let n = interp.n_dof();
+        Ok(ImmersedBoundary {
+            interp,
+            systems,
+            cell_box,
+            edges,
+            faces,
+            box_s: vec![0.0; edges.len],
+            box_q: vec![0.0; faces.len],
+            u: vec![0.0; n],
+            f: vec![0.0; n],
+            f_step: vec![0.0; n],
+            record: Arc::new(Mutex::new(ForceRecord::default())),
+            last_slip: 0.0,
+        })
+    }
+
+    /// The cache keys of the systems [`ImmersedBoundary::build`] would make, one per
+    /// stage operator (look them up before building; see [`IbKey::to_hex`]).
+    pub fn keys(grid: &Grid, body: &Body, kernel: Kernel, coefs: &[KCoef]) -> Vec<IbKey> {
+        coefs
+            .iter()
+            .map(|&c| IbKey::new(grid, body, kernel, operator_fingerprint(grid, c)))
+            .collect()
+    }
+
+    /// The per-step force history (shared: keep a clone before handing the forcing to the
+    /// simulation).
+    pub fn record(&self) -> Arc<Mutex<ForceRecord>> {
+        self.record.clone()
+    }
+    /// The factorised systems, one per stage operator.
+    pub fn systems(&self) -> &[(KCoef, IbSystem)] {
+        &self.systems
+    }
+    /// The box of cells the forcing works on.
+    pub fn cell_box(&self) -> CellBox {
+        self.cell_box
+    }
+    /// Largest `|E (C s + q_inf) - U_b|` after the last correction.
+    pub fn last_slip(&self) -> f64 {
+        self.last_slip
+    }
+    /// The Lagrangian forces `f` (component-major, force per unit mass on the fluid) of the
+    /// last stage.
+    pub fn lagrangian_forces(&self) -> &[f64] {
+        &self.f
+    }
+
+    /// `u = E C s + u_inf` at the points, `s` on all interior edges.
+    fn slip_velocity(&mut self, ops: &Operators, s: &[f64], u_inf: [f64; 3]) {
+        self.edges.gather(&mut self.box_s, &ops.edges, s);
+        ops.curl_blocks(&self.edges, &self.box_s, &self.faces, &mut self.box_q);
+        self.interp.interpolate(&self.box_q, &mut self.u);
+        let np = self.interp.n_points();
+        for (c, part) in self.u.chunks_mut(np).enumerate() {
+            part.iter_mut().for_each(|v| *v += u_inf[c]);
+        }
+    }
+}
+
+impl ForcingSystem for ImmersedBoundary {
+    fn correct(&mut self, c: Correction<'_>) -> Result<(), SolverError> {
+        let Some(idx) = self.systems.iter().position(|(k, _)| *k == c.coef) else {
+            return Err(SolverError::Factorisation {
+                what: "no immersed-boundary system for this stage operator",
+            });
+        };
+        // u* and the slip right-hand side U_b - u* (U_b = 0).
+        self.slip_velocity(c.ops, c.s, c.u_inf);
+        self.u.iter_mut().for_each(|v| *v = -*v);
+        self.systems[idx].1.solve_forces(&self.u, &mut self.f);
+        // s += K^-1 C^T H f.
+        self.interp.spread(&self.f, &mut self.box_q);
+        c.ops
+            .curl_t_blocks(&self.faces, &self.box_q, &self.edges, &mut self.box_s);
+        c.fdm
+            .solve_from_box(c.coef, &self.edges, &self.box_s, c.scratch, c.work)?;
+        c.s.par_iter_mut()
+            .zip(c.scratch.par_iter())
+            .for_each(|(a, b)| *a += b);
+        // Post-condition check and force bookkeeping.
+        self.slip_velocity(c.ops, c.s, c.u_inf);
+        self.last_slip = self.u.iter().fold(0.0, |m, v| m.max(v.abs()));
+        if c.stage == 0 {
+            self.f_step.iter_mut().for_each(|v| *v = 0.0);
+        }
+        self.f_step
+            .iter_mut()
+            .zip(&self.f)
+            .for_each(|(a, b)| *a += b);
+        if c.stage + 1 == c.stages {
+            let force = body_force(&self.f_step, self.interp.weights(), 1.0);
+            if !force.iter().all(|v| v.is_finite()) {
+                return Err(SolverError::NonFinite {
+                    field: "body force",
+                    step: c.step,
+                    time: c.time,
+                });
+            }
+            if let Ok(mut r) = self.record.lock() {
+                r.push(c.time, force);
+            }
+        }
+        Ok(())
     }
 }

@@ -77,6 +77,7 @@ fn interpolation_is_exact_for_linear_velocity_fields() {
                 worst = worst.max((u[c * n + l] - want).abs());
             }
         }
+        println!("{kernel:?}: linear-field interpolation error {worst:e}");
         assert!(
             worst < 1e-13,
             "{kernel:?}: linear field interpolated with error {worst:e}"
@@ -111,6 +112,7 @@ fn interpolation_and_spreading_are_adjoint() {
             .map(|r| (e.weights()[r % n] * u[r] * f[r]).abs())
             .sum();
         let rel = (lhs - rhs).abs() / scale;
+        println!("{kernel:?}: adjointness relative error {rel:e}");
         assert!(
             rel < 1e-14,
             "{kernel:?}: <Eq,f>_W = {lhs}, <q,Hf> = {rhs}, rel {rel:e}"
@@ -363,6 +365,10 @@ fn force_system_is_spd_and_solves_exactly() {
                 .zip(&b)
                 .map(|(a, b)| (a - b).abs())
                 .fold(0.0, f64::max);
+            println!(
+                "{kernel:?} batch {batch}: asymmetry {:e}, residual |Q f - b| {res:e}",
+                info.asymmetry
+            );
             assert!(res < 1e-9, "{kernel:?} batch {batch}: residual {res:e}");
             // S = L L^T is SPD: x^T S x > 0 and S W f = Q f.
             let w = e.weights();
@@ -538,6 +544,12 @@ fn factor_reproduces_s_and_s_is_positive_definite() {
                 worst = worst.max((col[i] - s[(i, j)]).abs());
             }
         }
+        println!(
+            "{kernel:?}: eigenvalues of S {:e} .. {:e}, |L L^T - S| / max S_ii = {:e}",
+            ev[0],
+            ev[n - 1],
+            worst / scale
+        );
         assert!(
             worst < 1e-13 * scale,
             "{kernel:?}: |L L^T - S| = {worst:e} (scale {scale:e})"

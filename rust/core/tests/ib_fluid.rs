@@ -1,0 +1,328 @@
+//! The immersed boundary on the fluid solver's operators: the box-restricted force system
+//! against the full-grid one, and no-slip, zero divergence and the force in a plate run.
+
+use spanbo_core::body::{Body, PlateParams};
+use spanbo_core::delta::Kernel;
+use spanbo_core::fdm::{FdmParams, FdmSolver, FdmWorkspace, KCoef};
+use spanbo_core::forces::{coefficients, Reference};
+use spanbo_core::grid::{Axis, AxisParams, Grid};
+use spanbo_core::ib::{
+    operator_fingerprint, required_uniform_box, FdmBoxOperator, IbError, IbParams, IbSystem,
+    ImmersedBoundary, ImmersedBoundaryParams, Interpolation, StreamOperator,
+};
+use spanbo_core::operators::Operators;
+use spanbo_core::params::{cfl_dt, FluidParams, FreeStream};
+use spanbo_core::scheme::SchemeKind;
+use spanbo_core::simulation::Simulation;
+use std::sync::Mutex;
+
+/// A stretched grid whose uniform box (spacing `h`) holds the plate and its delta support.
+fn plate_grid(plate: &PlateParams, kernel: Kernel, h: f64, far: f64) -> Grid {
+    let (lo, hi) = required_uniform_box(plate, kernel, h);
+    let axes = std::array::from_fn(|d| {
+        Axis::stretched(&AxisParams {
+            lo: lo[d] - far,
+            hi: hi[d] + far,
+            box_lo: lo[d],
+            box_hi: hi[d],
+            h,
+            ratio: 1.2,
+            max_width: 0.5,
+        })
+    });
+    Grid::new(axes)
+}
+
+/// `K^-1` on all interior edges and `C` on all faces: the unrestricted operator.
+struct FullOperator<'a> {
+    ops: &'a Operators,
+    fdm: &'a FdmSolver,
+    coef: KCoef,
+    work: Mutex<FdmWorkspace>,
+}
+
+impl StreamOperator for FullOperator<'_> {
+    fn n_edges(&self) -> usize {
+        self.ops.edges.len
+    }
+    fn n_faces(&self) -> usize {
+        self.ops.faces.len
+    }
+    fn curl(&self, s: &[f64], q: &mut [f64]) {
+        self.ops.curl(s, q);
+    }
+    fn curl_t(&self, q: &[f64], s: &mut [f64]) {
+        self.ops.curl_t(q, s);
+    }
+    fn max_batch(&self) -> usize {
+        8
+    }
+    fn solve_k_batch(&self, rhs: &[f64], out: &mut [f64], m: usize) -> Result<(), IbError> {
+        let l = &self.ops.edges;
+        let mut w = self.work.lock().unwrap();
+        self.fdm
+            .solve_blocks(self.coef, l, rhs, l, out, m, &mut w)
+            .map(|_| ())
+            .map_err(|e| IbError::Operator(e.to_string()))
+    }
+    fn fingerprint(&self) -> u64 {
+        operator_fingerprint(&self.ops.grid, self.coef)
+    }
+}
+
+#[test]
+fn box_restricted_system_equals_the_full_grid_system() {
+    let h = 0.25;
+    let plate = PlateParams::default();
+    let kernel = Kernel::Roma3;
+    let grid = plate_grid(&plate, kernel, h, 1.5);
+    let body = Body::flat_plate(&plate, h).unwrap();
+    let ops = Operators::new(&grid);
+    let fdm = FdmSolver::new(&ops, FdmParams::default()).unwrap();
+    let coef = KCoef::implicit_stage(0.05, 0.01, 0.5);
+    let interp = Interpolation::new(&grid, &body, kernel).unwrap();
+    let boxed = FdmBoxOperator::new(&ops, &fdm, coef, &interp, 16).unwrap();
+    assert!(boxed.n_edges() < ops.edges.len / 2);
+    let full = FullOperator {
+        ops: &ops,
+        fdm: &fdm,
+        coef,
+        work: Mutex::new(FdmWorkspace::new(&fdm, 8)),
+    };
+    let a = IbSystem::build(&grid, &body, kernel, &boxed).unwrap();
+    let b = IbSystem::build(&grid, &body, kernel, &full).unwrap();
+    assert_eq!(a.key(), b.key());
+    let (fa, fb) = (a.factor_data(), b.factor_data());
+    let d = fa
+        .iter()
+        .zip(&fb)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f64::max);
+    let scale = fa.iter().map(|x| x.abs()).fold(0.0, f64::max);
+    println!(
+        "box vs full factor: {:e} relative, asymmetry {:e}",
+        d / scale,
+        a.info().asymmetry
+    );
+    assert!(
+        d <= 1e-11 * scale,
+        "box vs full factor: {d:e} (scale {scale:e})"
+    );
+    assert!(
+        a.info().asymmetry < 1e-12,
+        "asymmetry {:e}",
+        a.info().asymmetry
+    );
+}
+
+/// Maximum over the points of `|E q|`, `q` the fluxes of the simulation (`u_inf` included).
+fn max_slip(sim: &Simulation, interp: &Interpolation) -> f64 {
+    let mut q = vec![0.0; sim.ops.faces.len];
+    sim.fluxes(&mut q).unwrap();
+    let mut u = vec![0.0; interp.n_dof()];
+    interp.interpolate(&q, &mut u);
+    u.iter().fold(0.0, |m, v| m.max(v.abs()))
+}
+
+fn plate_run(scheme: SchemeKind, kernel: Kernel, steps: u64) -> (Vec<[f64; 3]>, f64, f64) {
+    let h = 0.125;
+    let plate = PlateParams::default();
+    let grid = plate_grid(&plate, kernel, h, 2.0);
+    let body = Body::flat_plate(&plate, h).unwrap();
+    let params = FluidParams {
+        nu: 1.0 / 100.0,
+        dt: cfl_dt(&grid, 2.0, 0.5),
+        free_stream: FreeStream {
+            speed: 1.0,
+            amplitude: 0.5,
+            k: 0.5,
+        },
+        scheme,
+        ..Default::default()
+    };
+    let mut sim = Simulation::new(&grid, params).unwrap();
+    let ib = ImmersedBoundary::build(
+        &sim.ops,
+        &sim.fdm(),
+        &sim.stage_coefs(),
+        &body,
+        &ImmersedBoundaryParams {
+            kernel,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    assert_eq!(ib.systems().len(), sim.stage_coefs().len());
+    let record = ib.record();
+    sim.set_forcing(Box::new(ib));
+    let interp = Interpolation::new(&grid, &body, kernel).unwrap();
+    let mut worst_slip = 0.0f64;
+    let mut worst_div = 0.0f64;
+    for _ in 0..steps {
+        sim.step().unwrap();
+        worst_slip = worst_slip.max(max_slip(&sim, &interp));
+        worst_div = worst_div.max(sim.max_divergence());
+    }
+    let r = record.lock().unwrap();
+    assert_eq!(r.len() as u64, steps);
+    assert!((r.t[r.len() - 1] - sim.time()).abs() < 1e-12);
+    (r.force.clone(), worst_slip, worst_div)
+}
+
+#[test]
+fn plate_run_holds_no_slip_and_zero_divergence() {
+    for (scheme, kernel) in [
+        (SchemeKind::Ab2Cn, Kernel::Roma3),
+        (SchemeKind::Rk3Cn, Kernel::Peskin4),
+    ] {
+        let (force, slip, div) = plate_run(scheme, kernel, 4);
+        println!("{scheme:?} {kernel:?}: max slip {slip:e}, max divergence {div:e}");
+        assert!(slip < 1e-10, "{scheme:?}: slip {slip:e}");
+        assert!(div < 1e-10, "{scheme:?}: divergence {div:e}");
+        // The impulsive start: the plate stops the stream (1, 0, -2Ak) at its points, so
+        // the fluid pushes it downstream, up (the normal component sin a (sin a, cos a))
+        // and along -z.
+        let c = coefficients(force[0], &Reference::default());
+        println!(
+            "{scheme:?} {kernel:?}: first C = {c:?}, last C = {:?}",
+            coefficients(force[force.len() - 1], &Reference::default())
+        );
+        assert!(
+            c[0] > 0.0 && c[1] > 0.0 && c[2] < 0.0,
+            "{scheme:?}: first C_D, C_L, C_S = {c:?}"
+        );
+        for f in &force {
+            assert!(f.iter().all(|v| v.is_finite()));
+        }
+    }
+}
+
+#[test]
+fn cached_factors_rebuild_the_same_forcing() {
+    let h = 0.25;
+    let plate = PlateParams::default();
+    let kernel = Kernel::Roma3;
+    let grid = plate_grid(&plate, kernel, h, 1.0);
+    let body = Body::flat_plate(&plate, h).unwrap();
+    let ops = Operators::new(&grid);
+    let fdm = FdmSolver::new(&ops, FdmParams::default()).unwrap();
+    let coefs = [
+        KCoef::implicit_stage(0.05, 0.01, 0.5),
+        KCoef::implicit_stage(0.05, 0.01, 0.25),
+    ];
+    let params = ImmersedBoundaryParams {
+        kernel,
+        build: IbParams {
+            max_batch: 32,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
+    let ib = ImmersedBoundary::build(&ops, &fdm, &coefs, &body, &params).unwrap();
+    assert_ne!(ib.systems()[0].1.key(), ib.systems()[1].1.key());
+    let rebuilt: Vec<_> = ib
+        .systems()
+        .iter()
+        .map(|(coef, sys)| {
+            let fp = operator_fingerprint(&grid, *coef);
+            (
+                *coef,
+                IbSystem::from_factor(&grid, &body, kernel, fp, &sys.key(), &sys.factor_data())
+                    .unwrap(),
+            )
+        })
+        .collect();
+    let again = ImmersedBoundary::from_systems(&ops, &body, kernel, rebuilt).unwrap();
+    assert_eq!(again.cell_box(), ib.cell_box());
+    // A system paired with the wrong stage operator is rejected.
+    let swapped: Vec<_> = ib
+        .systems()
+        .iter()
+        .rev()
+        .map(|(_, sys)| sys)
+        .zip(coefs)
+        .map(|(sys, coef)| {
+            let fp =
+                operator_fingerprint(&grid, if coef == coefs[0] { coefs[1] } else { coefs[0] });
+            (
+                coef,
+                IbSystem::from_factor(&grid, &body, kernel, fp, &sys.key(), &sys.factor_data())
+                    .unwrap(),
+            )
+        })
+        .collect();
+    assert!(matches!(
+        ImmersedBoundary::from_systems(&ops, &body, kernel, swapped),
+        Err(IbError::KeyMismatch { .. })
+    ));
+}
+
+/// Timing of the force-system build on the study's domain (run by hand:
+/// `SPANBO_IB_H=0.08 cargo test --release --test ib_fluid build_time -- --ignored --nocapture`).
+#[test]
+#[ignore]
+fn build_time_on_the_study_domain() {
+    use spanbo_core::params::{DomainParams, Resolution};
+    use std::time::Instant;
+    let h: f64 = std::env::var("SPANBO_IB_H")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.08);
+    let res = if h >= 0.08 {
+        Resolution::Quick
+    } else if h >= 0.04 {
+        Resolution::Standard
+    } else {
+        Resolution::Fine
+    };
+    let plate = PlateParams::default();
+    let kernel = Kernel::Roma3;
+    let mut dom = DomainParams::preset(res);
+    dom.h = h;
+    let (lo, hi) = required_uniform_box(&plate, kernel, h);
+    for d in 0..3 {
+        dom.box_lo[d] = dom.box_lo[d].min(lo[d]);
+        dom.box_hi[d] = dom.box_hi[d].max(hi[d]);
+    }
+    let grid = dom.grid().unwrap();
+    let body = Body::flat_plate(&plate, h).unwrap();
+    let t = Instant::now();
+    let ops = Operators::new(&grid);
+    let fdm = FdmSolver::new(&ops, FdmParams::default()).unwrap();
+    let fdm_s = t.elapsed().as_secs_f64();
+    let coef = KCoef::implicit_stage(cfl_dt(&grid, 2.0, 0.5), 1.0 / 300.0, 0.5);
+    let t = Instant::now();
+    let ib = ImmersedBoundary::build(
+        &ops,
+        &fdm,
+        &[coef],
+        &body,
+        &ImmersedBoundaryParams::default(),
+    )
+    .unwrap();
+    let total = t.elapsed().as_secs_f64();
+    let info = ib.systems()[0].1.info();
+    let b = ib.cell_box();
+    let n = info.n_dof;
+    let mut f = vec![0.0; n];
+    let rhs = vec![1.0; n];
+    let t = Instant::now();
+    for _ in 0..10 {
+        ib.systems()[0].1.solve_forces(&rhs, &mut f);
+    }
+    let solve_s = t.elapsed().as_secs_f64() / 10.0;
+    println!(
+        "h = {h}: cells {:?} = {}, box {:?}..{:?}, points {}, dof {n}, batch {}, fdm setup {fdm_s:.2} s, \
+         assemble {:.2} s, factor {:.2} s, total {total:.2} s, solve_forces {:.4} s, cond >= {:.3e}",
+        grid.cells(),
+        grid.num_cells(),
+        b.lo,
+        b.hi,
+        body.n_points(),
+        info.batch,
+        info.assemble_s,
+        info.factor_s,
+        solve_s,
+        info.cond_lower_bound
+    );
+}
