@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 from scipy.stats import norm
+
 from spanbo.acquisition import Acquisition, default_portfolio
 from spanbo.gp import GaussianProcess, GPSettings
 

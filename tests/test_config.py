@@ -1,6 +1,7 @@
 import math
 
 import pytest
+
 from spanbo.config import ConfigError, from_dict, incompatibilities, load, to_toml
 
 

@@ -1,4 +1,5 @@
 import numpy as np
+
 from spanbo.doe import optimal_lhs, phi_p, random_lhs
 
 BOUNDS = np.array([[-1.0, 1.0], [0.0, 5.0]])

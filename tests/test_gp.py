@@ -3,6 +3,7 @@ import pytest
 from scipy.optimize import approx_fprime
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, Matern, WhiteKernel
+
 from spanbo.gp import GaussianProcess, GPSettings, Hyper, robust_cholesky
 
 

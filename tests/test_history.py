@@ -1,4 +1,5 @@
 import numpy as np
+
 from spanbo.history import History, as_float, columns, read_rows
 
 

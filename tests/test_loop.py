@@ -2,6 +2,7 @@ import json
 
 import numpy as np
 import pytest
+
 from spanbo.campaign import Campaign
 from spanbo.config import from_dict
 from spanbo.loop import Optimizer

@@ -2,6 +2,7 @@ import sys
 
 import numpy as np
 import pytest
+
 from spanbo.objectives import Branin, Command, Cosine, Hartmann3, Hartmann6
 
 

@@ -127,10 +127,26 @@ class ExecutorConfig:
     kind: str = "local"
     workers: int = 1
     threads: int = 0  # threads per evaluation; 0 = cores // workers
-    address: str = ""  # dask scheduler address; empty = start a LocalCluster
+    address: str = ""  # dask scheduler address; empty = start a cluster
     retries: int = 1  # re-runs of an evaluation whose worker died
+    jobqueue: str = ""  # "slurm" or "pbs": start a dask-jobqueue cluster
+    queue: str = ""
+    walltime: str = ""
+    memory: str = ""
+    account: str = ""
 
     def validate(self, p: str) -> None:
+        _check(self.jobqueue in ("", "slurm", "pbs"), f"{p}.jobqueue", "must be 'slurm' or 'pbs'")
+        _check(
+            not (self.jobqueue and self.address),
+            f"{p}.address",
+            "give either address or jobqueue, not both",
+        )
+        _check(
+            self.kind == "dask" or not (self.jobqueue or self.address),
+            f"{p}.kind",
+            "address and jobqueue need kind = 'dask'",
+        )
         _check(self.kind in ("local", "dask"), f"{p}.kind", "must be 'local' or 'dask'")
         _check(self.workers >= 1, f"{p}.workers", "must be >= 1")
         _check(self.threads >= 0, f"{p}.threads", "must be >= 0")
@@ -142,7 +158,7 @@ class PlotsConfig:
     enabled: bool = True
     snapshots: tuple[int, ...] = (0, 5, 10, 15)
     resolution: int = 60
-    contrast_grids: tuple[int, ...] = ()
+    contrast_grids: tuple[int, ...] = (9, 17)
 
     def validate(self, p: str) -> None:
         _check(all(s >= 0 for s in self.snapshots), f"{p}.snapshots", "must be >= 0")

@@ -144,7 +144,7 @@ def make_executor(cfg):
     if e.kind == "dask":
         from .dask_executor import DaskExecutor
 
-        return DaskExecutor(e.workers, e.threads, e.address, e.retries)
+        return DaskExecutor(e)
     if e.workers == 1:
         return InlineExecutor(e.threads)
     return ProcessExecutor(e.workers, e.threads, e.retries)

@@ -165,6 +165,47 @@ def surrogate_maps(cfg, rows, out: Path) -> list[Path]:
     return paths
 
 
+def contrast_grids(cfg, rows, out: Path) -> Path | None:
+    """The final surrogate sampled on uniform n x n grids (the cost of a grid search of
+    that resolution), beside the points the optimiser actually evaluated."""
+    sizes = cfg.plots.contrast_grids
+    if len(cfg.names) != 2 or not sizes:
+        return None
+    x, val, phase, _ = _rows_arrays(cfg, rows)
+    ok = np.isfinite(val)
+    if ok.sum() < 2:
+        return None
+    gp = fit_history_gp(cfg, x[ok], val[ok])
+    ia, ib = _axes_order(cfg)
+    b = cfg.bounds
+    fig, axs = plt.subplots(1, len(sizes), figsize=(5 * len(sizes), 4.3), squeeze=False)
+    vmin, vmax = np.nanmin(val), np.nanmax(val)
+    for ax, n in zip(axs[0], sizes, strict=True):
+        ga, gb = np.linspace(*b[ia], n), np.linspace(*b[ib], n)
+        aa, bb = np.meshgrid(ga, gb)
+        pts = np.empty((n * n, 2))
+        pts[:, ia], pts[:, ib] = aa.ravel(), bb.ravel()
+        mu, _ = gp.predict(pts)
+        pc = ax.pcolormesh(
+            aa, bb, mu.reshape(n, n), shading="nearest", cmap="viridis", vmin=vmin, vmax=vmax
+        )
+        ax.plot(aa.ravel(), bb.ravel(), ".", color="w", ms=2)
+        ax.plot(x[ok, ia], x[ok, ib], "o", mfc="none", mec="r", ms=5)
+        k = int(np.argmax(mu))
+        ax.plot(pts[k, ia], pts[k, ib], "*", color="w", mec="k", ms=12)
+        ax.set_title(
+            f"{n} x {n} grid: {n * n} evaluations\n(best grid value {mu[k]:.4g}; "
+            f"optimiser: {len(rows)} evaluations, best {np.nanmax(val):.4g})",
+            fontsize=9,
+        )
+        ax.set_xlabel(cfg.names[ia]), ax.set_ylabel(cfg.names[ib])
+        fig.colorbar(pc, ax=ax)
+    fig.suptitle("Final surrogate on uniform grids (white dots) vs the evaluated points (red)")
+    path = out / "contrast_grids.png"
+    fig.tight_layout(), fig.savefig(path, dpi=DPI), plt.close(fig)
+    return path
+
+
 def member_probabilities(cfg, rows, out: Path) -> Path | None:
     bo = [r for r in rows if r["phase"] == "bo"]
     if not bo:
@@ -200,7 +241,7 @@ def plot_run(path: Path) -> list[Path]:
         return []
     paths = [initial_design(cfg, rows, out), history(cfg, rows, out)]
     paths += surrogate_maps(cfg, rows, out)
-    mp = member_probabilities(cfg, rows, out)
-    if mp:
-        paths.append(mp)
+    for extra in (contrast_grids(cfg, rows, out), member_probabilities(cfg, rows, out)):
+        if extra:
+            paths.append(extra)
     return paths

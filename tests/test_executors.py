@@ -1,0 +1,106 @@
+"""Parallel evaluations: a local process pool and a real Dask LocalCluster, with
+workers killed in the middle of an evaluation."""
+
+import os
+import signal
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from spanbo.campaign import Campaign
+from spanbo.config import from_dict
+from spanbo.executors import ProcessExecutor, make_executor, threads_per_worker
+
+SLOW_COSINE = (
+    f'{sys.executable} -c "import time, math; time.sleep({{delay}}); x1 = {{x1}}; x2 = {{x2}}; '
+    'print(0.1 * (math.cos(5 * math.pi * x1) + math.cos(5 * math.pi * x2)) - x1 * x1 - x2 * x2)"'
+)
+
+
+def _cfg(kind="local", workers=2, initial=8, iterations=4, delay=0.3, retries=1):
+    return from_dict(
+        {
+            "seed": 2,
+            "objective": {"kind": "command", "command": SLOW_COSINE.replace("{delay}", str(delay))},
+            "variables": {"x1": [-1.0, 1.0], "x2": [-1.0, 1.0]},
+            "design": {"initial": initial},
+            "optimizer": {"iterations": iterations},
+            "executor": {"kind": kind, "workers": workers, "retries": retries},
+            "plots": {"enabled": False},
+        }
+    )
+
+
+def test_threads_per_worker_respects_the_cores():
+    assert threads_per_worker(1) * 1 <= os.cpu_count()
+    assert threads_per_worker(2) * 2 <= max(2, os.cpu_count())
+    assert threads_per_worker(64) == 1
+    assert threads_per_worker(2, 3) == 3
+
+
+def test_process_pool_keeps_workers_busy_and_hedges_every_result(tmp_path):
+    cfg = _cfg(workers=2)
+    camp = Campaign(cfg, tmp_path / "run", progress=False)
+    t0 = time.time()
+    res = camp.run(make_executor(cfg))
+    wall = time.time() - t0
+    assert res.evaluations == 12 and res.failed == 0
+    assert camp.opt.hedge.updates == 4
+    # twelve 0.3 s evaluations two at a time take well under their sequential sum
+    assert wall < 12 * 0.3 + 3.0
+
+
+class _Killer(threading.Thread):
+    """Kills one worker process with SIGKILL once evaluations are in flight."""
+
+    def __init__(self, pids, delay):
+        super().__init__(daemon=True)
+        self.pids, self.delay, self.killed = pids, delay, None
+
+    def run(self):
+        time.sleep(self.delay)
+        pids = self.pids()
+        if pids:
+            self.killed = pids[0]
+            os.kill(pids[0], signal.SIGKILL)
+
+
+def test_process_pool_survives_a_killed_worker(tmp_path):
+    cfg = _cfg(workers=2, initial=6, iterations=2, delay=0.8)
+    ex = make_executor(cfg)
+    assert isinstance(ex, ProcessExecutor)
+    camp = Campaign(cfg, tmp_path / "run", progress=False)
+    killer = _Killer(lambda: list(ex._pool._processes), 1.5)
+    killer.start()
+    res = camp.run(ex)
+    killer.join()
+    assert killer.killed is not None
+    assert res.evaluations == 8  # every evaluation was retried or recorded
+    statuses = [r["status"] for r in camp.rows]
+    assert len(statuses) == 8 and statuses.count("ok") >= 6
+
+
+def test_dask_local_cluster_finishes_after_a_worker_is_killed(tmp_path):
+    pytest.importorskip("distributed")
+    cfg = _cfg(kind="dask", workers=2, initial=6, iterations=3, delay=0.8, retries=2)
+    ex = make_executor(cfg)
+
+    def worker_pids():
+        return sorted(ex.client.run(os.getpid).values())
+
+    camp = Campaign(cfg, tmp_path / "run", progress=False)
+    killer = _Killer(worker_pids, 2.0)
+    killer.start()
+    res = camp.run(ex)
+    killer.join()
+    assert killer.killed is not None
+    assert res.evaluations == 9
+    rows = camp.rows
+    assert [int(r["id"]) for r in sorted(rows, key=lambda r: int(r["id"]))] == list(range(9))
+    for r in rows:
+        assert r["status"] == "ok" or r["error"] == "worker died"
+    assert camp.opt.hedge.updates == 3
+    assert np.isfinite(res.best_value)
