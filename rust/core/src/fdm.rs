@@ -151,6 +151,9 @@ impl FdmWorkspace {
 
 /// `dst = A . src` along axis `d` of the x-fastest array `src` of shape `[s0, s1, s2]`
 /// times `m` (slowest). `A` is `p x s_d`; `dst` has `s_d` replaced by `p`.
+///
+/// Threads split the products into independent blocks, each a sequential faer
+/// product (faer's own threaded path allocates; this one does not).
 fn apply_axis(a: MatRef<'_, f64>, d: usize, src: &[f64], shape: [usize; 3], m: usize, dst: &mut [f64], accum: bool, par: Par) {
     let p = a.nrows();
     let q = a.ncols();
@@ -162,12 +165,24 @@ fn apply_axis(a: MatRef<'_, f64>, d: usize, src: &[f64], shape: [usize; 3], m: u
     let src = &src[..n_in];
     let dst = &mut dst[..n_out];
     let acc = if accum { Accum::Add } else { Accum::Replace };
+    let threaded = !matches!(par, Par::Seq);
+    let pieces = if threaded { 4 * rayon::current_num_threads() } else { 1 };
     match d {
         0 => {
+            // dst (p x cols) = A (p x q) . src (q x cols), split by columns.
             let cols = shape[1] * shape[2] * m;
-            let x = MatRef::from_column_major_slice(src, q, cols);
-            let y = MatMut::from_column_major_slice_mut(dst, p, cols);
-            matmul(y, acc, a, x, 1.0, par);
+            let per = cols.div_ceil(pieces).max(1);
+            let f = |(y, x): (&mut [f64], &[f64])| {
+                let cc = x.len() / q;
+                let x = MatRef::from_column_major_slice(x, q, cc);
+                let y = MatMut::from_column_major_slice_mut(y, p, cc);
+                matmul(y, acc, a, x, 1.0, Par::Seq);
+            };
+            if threaded {
+                dst.par_chunks_mut(per * p).zip(src.par_chunks(per * q)).for_each(f);
+            } else {
+                dst.chunks_mut(per * p).zip(src.chunks(per * q)).for_each(f);
+            }
         }
         1 => {
             let s0 = shape[0];
@@ -176,21 +191,36 @@ fn apply_axis(a: MatRef<'_, f64>, d: usize, src: &[f64], shape: [usize; 3], m: u
                 let y = MatMut::from_column_major_slice_mut(y, s0, p);
                 matmul(y, acc, x, a.transpose(), 1.0, Par::Seq);
             };
-            if matches!(par, Par::Seq) {
-                dst.chunks_mut(s0 * p).zip(src.chunks(s0 * q)).for_each(f);
-            } else {
+            if threaded {
                 dst.par_chunks_mut(s0 * p).zip(src.par_chunks(s0 * q)).for_each(f);
+            } else {
+                dst.chunks_mut(s0 * p).zip(src.chunks(s0 * q)).for_each(f);
             }
         }
         _ => {
+            // dst (rows x p) = src (rows x q) . A^T, split by rows.
             let rows = shape[0] * shape[1];
+            let min_rows = rows.div_ceil(pieces).max(16);
             for (y, x) in dst.chunks_mut(rows * p).zip(src.chunks(rows * q)) {
                 let x = MatRef::from_column_major_slice(x, rows, q);
                 let y = MatMut::from_column_major_slice_mut(y, rows, p);
-                matmul(y, acc, x, a.transpose(), 1.0, par);
+                rows_product(y, x, a, acc, min_rows, threaded);
             }
         }
     }
+}
+
+/// `y = x . a^T` by halving the rows until blocks are small, in parallel.
+fn rows_product(y: MatMut<'_, f64>, x: MatRef<'_, f64>, a: MatRef<'_, f64>, acc: Accum, min_rows: usize, threaded: bool) {
+    let rows = x.nrows();
+    if !threaded || rows <= min_rows {
+        matmul(y, acc, x, a.transpose(), 1.0, Par::Seq);
+        return;
+    }
+    let h = rows / 2;
+    let (y0, y1) = y.split_at_row_mut(h);
+    let (x0, x1) = x.split_at_row(h);
+    rayon::join(|| rows_product(y0, x0, a, acc, min_rows, true), || rows_product(y1, x1, a, acc, min_rows, true));
 }
 
 /// The cheaper of the two orders (x then y, or y then x) of transforming the first

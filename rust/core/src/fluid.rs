@@ -10,7 +10,7 @@
 //! volume-weighted average across one axis, products return to faces by the adjoint
 //! (plain) average. Both are second order on smoothly stretched grids.
 
-use crate::operators::{stencil_sum, Operators, Term, PAR_MIN};
+use crate::operators::{stencil_sum, Operators, Term, Weight, PAR_MIN};
 use crate::params::FringeParams;
 use rayon::prelude::*;
 
@@ -205,7 +205,7 @@ pub fn cfl_number(ops: &Operators, u: &[f64], dt: f64) -> f64 {
     let fl = &ops.faces;
     let (u0, u1, u2) = (fl.comp(u, 0), fl.comp(u, 1), fl.comp(u, 2));
     let (s0, s1, s2) = (fl.blocks[0].shape, fl.blocks[1].shape, fl.blocks[2].shape);
-    let ih: [Vec<f64>; 3] = std::array::from_fn(|d| ops.widths(d).iter().map(|h| 1.0 / h).collect());
+    let ih = [ops.weight(Weight::InvH, 0), ops.weight(Weight::InvH, 1), ops.weight(Weight::InvH, 2)];
     let m = (0..n[2])
         .into_par_iter()
         .map(|k| {

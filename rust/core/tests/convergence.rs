@@ -14,8 +14,34 @@ use spanbo_core::grid::{Axis, Grid};
 use spanbo_core::params::{FluidParams, FreeStream, FringeParams};
 use spanbo_core::scheme::{Scheme, SchemeKind};
 use spanbo_core::simulation::Simulation;
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::Mutex;
 
 const PI: f64 = std::f64::consts::PI;
+
+/// Counts heap allocations and their bytes (to check that a step allocates no arrays).
+struct Counting;
+static ALLOCS: AtomicUsize = AtomicUsize::new(0);
+static BYTES: AtomicUsize = AtomicUsize::new(0);
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        ALLOCS.fetch_add(1, Ordering::Relaxed);
+        BYTES.fetch_add(l.size(), Ordering::Relaxed);
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        unsafe { System.dealloc(p, l) }
+    }
+}
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+/// Tests of this file run one at a time, so that allocation counts are their own.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
 
 /// No free stream: the walls are closed.
 const AT_REST: FreeStream = FreeStream { speed: 0.0, amplitude: 0.0, k: 0.0 };
@@ -123,6 +149,7 @@ fn run(sim: &mut Simulation, steps: u64) -> Vec<f64> {
 
 #[test]
 fn initial_fluxes_are_exact_face_integrals() {
+    let _serial = serial();
     let (g, sim) = taylor_green(10, FluidParams { nu: 0.05, dt: 0.01, free_stream: AT_REST, ..Default::default() });
     let mut q = vec![0.0; sim.ops.faces.len];
     sim.fluxes(&mut q).unwrap();
@@ -133,6 +160,7 @@ fn initial_fluxes_are_exact_face_integrals() {
 
 #[test]
 fn spatial_order_is_two_on_taylor_green() {
+    let _serial = serial();
     let nu = 0.05;
     let (t_end, steps) = (0.3, 60u64);
     let mut errs = Vec::new();
@@ -158,6 +186,7 @@ fn spatial_order_is_two_on_taylor_green() {
 
 #[test]
 fn temporal_order_is_two_for_every_scheme() {
+    let _serial = serial();
     // Time-dependent free stream through the walls, time-dependent forcing, viscosity
     // large enough for Crank-Nicolson to matter; errors against a 16x finer step.
     let t_end = 0.5;
@@ -188,6 +217,7 @@ fn temporal_order_is_two_for_every_scheme() {
 
 #[test]
 fn fringe_relaxes_to_the_free_stream_and_divergence_stays_zero() {
+    let _serial = serial();
     // A random-ish initial perturbation on a stretched box with an oscillating free
     // stream: the fringe damps it where it acts, and D u = 0 to round-off every step.
     let ax = |n: usize, lo: f64, hi: f64| {
@@ -241,6 +271,7 @@ fn fringe_relaxes_to_the_free_stream_and_divergence_stays_zero() {
 
 #[test]
 fn blow_up_and_bad_parameters_are_typed_errors() {
+    let _serial = serial();
     let g = grid(8);
     let bad = Simulation::new(&g, FluidParams { dt: 0.0, ..Default::default() });
     assert!(matches!(bad, Err(SolverError::BadParameter { name: "dt", .. })));
@@ -264,4 +295,31 @@ fn blow_up_and_bad_parameters_are_typed_errors() {
     s[3] = f64::NAN;
     sim.set_state(&s, 0.0).unwrap();
     assert!(matches!(sim.step(), Err(SolverError::NonFinite { .. })));
+}
+
+#[test]
+fn a_step_allocates_no_arrays() {
+    // The solver's own code allocates nothing in a step; rayon's work queues may
+    // allocate (and free) a few small buffers when they grow, which is all that is
+    // allowed here: at most 4 allocations and 64 KB per step, against ~3 MB per field.
+    let _serial = serial();
+    let params = FluidParams {
+        nu: 0.01,
+        dt: 0.01,
+        free_stream: FreeStream { speed: 1.0, amplitude: 0.5, k: 0.5 },
+        fringe: Some(FringeParams { start: 2.0, full: 2.8, strength: 2.0 }),
+        ..Default::default()
+    };
+    for kind in [SchemeKind::Ab2Cn, SchemeKind::Rk3Cn] {
+        // Large enough for the threaded code paths.
+        let (_, mut sim) = taylor_green(40, FluidParams { scheme: kind, ..params });
+        sim.advance(2).unwrap();
+        let (n0, b0) = (ALLOCS.load(Ordering::SeqCst), BYTES.load(Ordering::SeqCst));
+        let steps = 5;
+        sim.advance(steps).unwrap();
+        let n = ALLOCS.load(Ordering::SeqCst) - n0;
+        let bytes = BYTES.load(Ordering::SeqCst) - b0;
+        println!("{kind:?}: {n} heap allocations, {bytes} bytes in {steps} steps");
+        assert!(n as u64 <= 4 * steps && bytes as u64 <= 65536 * steps, "{kind:?}: {n} allocations, {bytes} bytes");
+    }
 }
