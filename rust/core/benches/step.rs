@@ -14,13 +14,24 @@ use std::time::Instant;
 fn peak_rss_mb() -> f64 {
     std::fs::read_to_string("/proc/self/status")
         .ok()
-        .and_then(|s| s.lines().find(|l| l.starts_with("VmHWM")).map(|l| l.to_string()))
-        .and_then(|l| l.split_whitespace().nth(1).and_then(|v| v.parse::<f64>().ok()))
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM"))
+                .map(|l| l.to_string())
+        })
+        .and_then(|l| {
+            l.split_whitespace()
+                .nth(1)
+                .and_then(|v| v.parse::<f64>().ok())
+        })
         .map_or(f64::NAN, |kb| kb / 1024.0)
 }
 
 fn main() {
-    let args: Vec<String> = std::env::args().skip(1).filter(|a| !a.starts_with("--")).collect();
+    let args: Vec<String> = std::env::args()
+        .skip(1)
+        .filter(|a| !a.starts_with("--"))
+        .collect();
     let steps: usize = args.first().and_then(|a| a.parse().ok()).unwrap_or(10);
     let res = match args.get(1).map(|s| s.as_str()) {
         Some("quick") => Resolution::Quick,
@@ -33,8 +44,16 @@ fn main() {
     let params = FluidParams {
         nu: 1.0 / 300.0,
         dt: 0.01 * res.h() / 0.04,
-        free_stream: FreeStream { speed: 1.0, amplitude: 1.0, k: 0.49 },
-        fringe: Some(FringeParams { start: 4.5, full: 5.5, strength: 2.0 }),
+        free_stream: FreeStream {
+            speed: 1.0,
+            amplitude: 1.0,
+            k: 0.49,
+        },
+        fringe: Some(FringeParams {
+            start: 4.5,
+            full: 5.5,
+            strength: 2.0,
+        }),
         ..Default::default()
     };
     let t0 = Instant::now();
@@ -44,7 +63,9 @@ fn main() {
     // The body box of a plate at 25 deg (chord 1, span 2, centred) with the delta support.
     let bx = CellBox::covering(&grid, [-0.55, -0.3, -1.1], [0.55, 0.3, 1.1], 0).unwrap();
     let bl = Layout::box_edges(&bx);
-    let rhs_box: Vec<f64> = (0..bl.len).map(|i| ((i * 7919) % 1000) as f64 * 1e-6).collect();
+    let rhs_box: Vec<f64> = (0..bl.len)
+        .map(|i| ((i * 7919) % 1000) as f64 * 1e-6)
+        .collect();
     let mut corr = vec![0.0; sim.ops.edges.len];
     let mut work = FdmWorkspace::new(&fdm, 1);
     let coef = KCoef::implicit_stage(params.dt, params.nu, 0.5);
@@ -57,7 +78,8 @@ fn main() {
     let fluid = t1.elapsed().as_secs_f64() / steps as f64;
     let t2 = Instant::now();
     for _ in 0..steps {
-        fdm.solve_from_box(coef, &bl, &rhs_box, &mut corr, &mut work).unwrap();
+        fdm.solve_from_box(coef, &bl, &rhs_box, &mut corr, &mut work)
+            .unwrap();
     }
     let from_box = t2.elapsed().as_secs_f64() / steps as f64;
     let rhs = vec![1e-3; sim.ops.edges.len];
@@ -68,11 +90,26 @@ fn main() {
     }
     let full = t3.elapsed().as_secs_f64() / steps as f64;
     let cells = grid.num_cells();
-    println!("grid {} x {} x {} = {} cells, edges {}, box {:?}..{:?}", n[0], n[1], n[2], cells, sim.ops.edges.len, bx.lo, bx.hi);
+    println!(
+        "grid {} x {} x {} = {} cells, edges {}, box {:?}..{:?}",
+        n[0], n[1], n[2], cells, sim.ops.edges.len, bx.lo, bx.hi
+    );
     println!("setup (1-D eigendecompositions, work arrays): {setup:.3} s");
-    println!("full K^-1 solve: {full:.4} s ({:.1} GFlop/s)", flops / full / 1e9);
+    println!(
+        "full K^-1 solve: {full:.4} s ({:.1} GFlop/s)",
+        flops / full / 1e9
+    );
     println!("K^-1 from box rhs: {from_box:.4} s");
     println!("fluid step (rhs + K^-1): {fluid:.4} s");
-    println!("step incl. IB correction solve: {:.4} s/step ({:.3} s per M cell-steps)", fluid + from_box, (fluid + from_box) / (cells as f64 / 1e6));
-    println!("div max {:.2e}, cfl {:.3}, peak RSS {:.0} MB", sim.max_divergence(), sim.last_cfl(), peak_rss_mb());
+    println!(
+        "step incl. IB correction solve: {:.4} s/step ({:.3} s per M cell-steps)",
+        fluid + from_box,
+        (fluid + from_box) / (cells as f64 / 1e6)
+    );
+    println!(
+        "div max {:.2e}, cfl {:.3}, peak RSS {:.0} MB",
+        sim.max_divergence(),
+        sim.last_cfl(),
+        peak_rss_mb()
+    );
 }

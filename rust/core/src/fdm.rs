@@ -16,14 +16,22 @@
 //! `b = nu beta`), has the exact inverse
 //! `K^-1 = V diag(1 / (lambda (a + b lambda))) V^T`, `V = V_x (x) V_y (x) V_z`,
 //! where `M_d V_d = B_d V_d Lambda_d`, `V_d^T B_d V_d = I` (1-D generalised symmetric
-//! eigenproblems) and `lambda = lambda_x + lambda_y + lambda_z > 0`. Applying `V^T`
-//! and `V` is six dense matrix products along the axes (faer, BLAS-3, threads by
-//! rayon): `O(N (n_x + n_y + n_z))` flops, no iterations.
+//! eigenproblems) and `lambda = lambda_x + lambda_y + lambda_z > 0`.
+//!
+//! The solve diagonalises x and y only (dense products with `V_x^T`, `V_y^T`, then
+//! `V_y`, `V_x`: faer, BLAS-3, threads by rayon) and, for every spectral pair
+//! `(p, q)`, solves the z-lines exactly with two tridiagonal (Thomas) sweeps, using
+//! `*1 Delta_1 (a + b Delta_1) = T1 B_z^-1 T2` on a line with
+//! `T1 = mu B_z + M_z`, `T2 = (a + b mu) B_z + b M_z`, `mu = lambda_x + lambda_y`.
+//! Cost `O(N (n_x + n_y))` flops, no iterations, exact to round-off.
 //!
 //! Inputs and outputs may be restricted to sub-blocks (a [`Layout`] inside the
 //! interior edges, e.g. [`Layout::box_edges`]) and batched over many right-hand
-//! sides; a restriction only drops rows of the 1-D eigenvector matrices, so the
+//! sides; a restriction only drops rows of the 1-D eigenvector matrices (and, along z,
+//! embeds or extracts the box range of the lines), so the
 //! restricted solve is exactly `R_out K^-1 R_in^T`.
+
+#![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
 
 use crate::error::{check_len, require, SolverError};
 use crate::operators::{Layout, Operators};
@@ -42,7 +50,10 @@ impl KCoef {
     /// The implicit operator of a Crank-Nicolson-type stage:
     /// `(1/dt) *1 Delta_1 (1 + dt nu beta Delta_1)`, i.e. `a = 1/dt`, `b = nu beta`.
     pub fn implicit_stage(dt: f64, nu: f64, beta: f64) -> KCoef {
-        KCoef { a: 1.0 / dt, b: nu * beta }
+        KCoef {
+            a: 1.0 / dt,
+            b: nu * beta,
+        }
     }
     /// The Poisson operator `*1 Delta_1`.
     pub fn poisson() -> KCoef {
@@ -61,7 +72,10 @@ pub struct FdmParams {
 
 impl Default for FdmParams {
     fn default() -> Self {
-        FdmParams { check_finite: true, threads: 0 }
+        FdmParams {
+            check_finite: true,
+            threads: 0,
+        }
     }
 }
 
@@ -107,14 +121,26 @@ impl Axis1d {
             }
         };
         let w = Mat::from_fn(n, n, |i, j| m(i, j) / (b[i] * b[j]).sqrt());
-        let evd = w.self_adjoint_eigen(Side::Lower).map_err(|_| SolverError::Factorisation { what: "1-D eigenproblem" })?;
+        let evd = w
+            .self_adjoint_eigen(Side::Lower)
+            .map_err(|_| SolverError::Factorisation {
+                what: "1-D eigenproblem",
+            })?;
         let s = evd.S().column_vector();
         let lambda: Vec<f64> = (0..n).map(|i| s[i].max(0.0)).collect();
         let u = evd.U();
         let v = Mat::from_fn(n, n, |i, j| u[(i, j)] / b[i].sqrt());
         let vt = v.transpose().to_owned();
         let l = Mat::from_fn(n, n, |i, j| m(i, j) / b[i]);
-        Ok(Axis1d { lambda, v, vt, l, b, m_diag: m_diag.to_vec(), m_off: m_off.to_vec() })
+        Ok(Axis1d {
+            lambda,
+            v,
+            vt,
+            l,
+            b,
+            m_diag: m_diag.to_vec(),
+            m_off: m_off.to_vec(),
+        })
     }
 }
 
@@ -141,7 +167,10 @@ impl FdmWorkspace {
     /// Buffers for solves of up to `rhs` right-hand sides at once.
     pub fn new(solver: &FdmSolver, rhs: usize) -> FdmWorkspace {
         let m = solver.layout.blocks.iter().map(|b| b.len()).max().unwrap() * rhs.max(1);
-        FdmWorkspace { buf: [vec![0.0; m], vec![0.0; m], vec![0.0; m]], rhs: rhs.max(1) }
+        FdmWorkspace {
+            buf: [vec![0.0; m], vec![0.0; m], vec![0.0; m]],
+            rhs: rhs.max(1),
+        }
     }
     /// Largest batch these buffers hold.
     pub fn max_rhs(&self) -> usize {
@@ -154,7 +183,16 @@ impl FdmWorkspace {
 ///
 /// Threads split the products into independent blocks, each a sequential faer
 /// product (faer's own threaded path allocates; this one does not).
-fn apply_axis(a: MatRef<'_, f64>, d: usize, src: &[f64], shape: [usize; 3], m: usize, dst: &mut [f64], accum: bool, par: Par) {
+fn apply_axis(
+    a: MatRef<'_, f64>,
+    d: usize,
+    src: &[f64],
+    shape: [usize; 3],
+    m: usize,
+    dst: &mut [f64],
+    accum: bool,
+    par: Par,
+) {
     let p = a.nrows();
     let q = a.ncols();
     debug_assert_eq!(shape[d], q);
@@ -166,7 +204,11 @@ fn apply_axis(a: MatRef<'_, f64>, d: usize, src: &[f64], shape: [usize; 3], m: u
     let dst = &mut dst[..n_out];
     let acc = if accum { Accum::Add } else { Accum::Replace };
     let threaded = !matches!(par, Par::Seq);
-    let pieces = if threaded { 4 * rayon::current_num_threads() } else { 1 };
+    let pieces = if threaded {
+        4 * rayon::current_num_threads()
+    } else {
+        1
+    };
     match d {
         0 => {
             // dst (p x cols) = A (p x q) . src (q x cols), split by columns.
@@ -179,7 +221,9 @@ fn apply_axis(a: MatRef<'_, f64>, d: usize, src: &[f64], shape: [usize; 3], m: u
                 matmul(y, acc, a, x, 1.0, Par::Seq);
             };
             if threaded {
-                dst.par_chunks_mut(per * p).zip(src.par_chunks(per * q)).for_each(f);
+                dst.par_chunks_mut(per * p)
+                    .zip(src.par_chunks(per * q))
+                    .for_each(f);
             } else {
                 dst.chunks_mut(per * p).zip(src.chunks(per * q)).for_each(f);
             }
@@ -192,7 +236,9 @@ fn apply_axis(a: MatRef<'_, f64>, d: usize, src: &[f64], shape: [usize; 3], m: u
                 matmul(y, acc, x, a.transpose(), 1.0, Par::Seq);
             };
             if threaded {
-                dst.par_chunks_mut(s0 * p).zip(src.par_chunks(s0 * q)).for_each(f);
+                dst.par_chunks_mut(s0 * p)
+                    .zip(src.par_chunks(s0 * q))
+                    .for_each(f);
             } else {
                 dst.chunks_mut(s0 * p).zip(src.chunks(s0 * q)).for_each(f);
             }
@@ -211,7 +257,14 @@ fn apply_axis(a: MatRef<'_, f64>, d: usize, src: &[f64], shape: [usize; 3], m: u
 }
 
 /// `y = x . a^T` by halving the rows until blocks are small, in parallel.
-fn rows_product(y: MatMut<'_, f64>, x: MatRef<'_, f64>, a: MatRef<'_, f64>, acc: Accum, min_rows: usize, threaded: bool) {
+fn rows_product(
+    y: MatMut<'_, f64>,
+    x: MatRef<'_, f64>,
+    a: MatRef<'_, f64>,
+    acc: Accum,
+    min_rows: usize,
+    threaded: bool,
+) {
     let rows = x.nrows();
     if !threaded || rows <= min_rows {
         matmul(y, acc, x, a.transpose(), 1.0, Par::Seq);
@@ -220,7 +273,10 @@ fn rows_product(y: MatMut<'_, f64>, x: MatRef<'_, f64>, a: MatRef<'_, f64>, acc:
     let h = rows / 2;
     let (y0, y1) = y.split_at_row_mut(h);
     let (x0, x1) = x.split_at_row(h);
-    rayon::join(|| rows_product(y0, x0, a, acc, min_rows, true), || rows_product(y1, x1, a, acc, min_rows, true));
+    rayon::join(
+        || rows_product(y0, x0, a, acc, min_rows, true),
+        || rows_product(y1, x1, a, acc, min_rows, true),
+    );
 }
 
 /// The cheaper of the two orders (x then y, or y then x) of transforming the first
@@ -243,7 +299,15 @@ fn best_order2(from: [usize; 3], to: [usize; 3]) -> ([usize; 2], f64) {
 }
 
 /// Copies z-planes `lo..lo+n` of `src` (`nz` planes per right-hand side) into `dst`.
-fn restrict_z(src: &[f64], dst: &mut [f64], plane: usize, nz: usize, lo: usize, n: usize, m: usize) {
+fn restrict_z(
+    src: &[f64],
+    dst: &mut [f64],
+    plane: usize,
+    nz: usize,
+    lo: usize,
+    n: usize,
+    m: usize,
+) {
     for r in 0..m {
         for k in 0..n {
             let s = (r * nz + lo + k) * plane;
@@ -257,7 +321,15 @@ fn restrict_z(src: &[f64], dst: &mut [f64], plane: usize, nz: usize, lo: usize, 
 /// `[n0, n1, n2]`), the z-line problem `T1 B^-1 T2 x = r` in place:
 /// `T1 = mu B + M`, `T2 = (a + b mu) B + b M`, `mu = lx[p] + ly[q]` (Thomas
 /// algorithm, one x-row of lines at a time, vectorised along x); `cp` is scratch.
-fn line_solves(coef: KCoef, lx: &[f64], ly: &[f64], az: &Axis1d, n: [usize; 3], data: &mut [f64], cp: &mut [f64]) {
+fn line_solves(
+    coef: KCoef,
+    lx: &[f64],
+    ly: &[f64],
+    az: &Axis1d,
+    n: [usize; 3],
+    data: &mut [f64],
+    cp: &mut [f64],
+) {
     let plane = n[0] * n[1];
     let (n0, nz) = (n[0], n[2]);
     let (bz, md, mo) = (&az.b, &az.m_diag, &az.m_off);
@@ -266,7 +338,9 @@ fn line_solves(coef: KCoef, lx: &[f64], ly: &[f64], az: &Axis1d, n: [usize; 3], 
     let (a, b) = (coef.a, coef.b);
     (0..n[1]).into_par_iter().for_each(|q| {
         // Safety: row q of every plane is touched by this iteration only.
-        let at = |p: &SyncPtr, k: usize| unsafe { std::slice::from_raw_parts_mut(p.get().add(k * plane + q * n0), n0) };
+        let at = |p: &SyncPtr, k: usize| unsafe {
+            std::slice::from_raw_parts_mut(p.get().add(k * plane + q * n0), n0)
+        };
         let lq = ly[q];
         let mo_at = |k: usize| if k + 1 < nz { mo[k] } else { 0.0 };
         // T1 x = r: forward elimination (cp holds the modified super-diagonal).
@@ -341,7 +415,12 @@ impl FdmSolver {
     pub fn new(ops: &Operators, params: FdmParams) -> Result<FdmSolver, SolverError> {
         let n = ops.n;
         for d in 0..3 {
-            require(n[d] >= 2, "cells per axis", n[d] as f64, "must be at least 2")?;
+            require(
+                n[d] >= 2,
+                "cells per axis",
+                n[d] as f64,
+                "must be at least 2",
+            )?;
         }
         let mut axes: Vec<[Axis1d; 3]> = Vec::with_capacity(3);
         for c in 0..3 {
@@ -358,13 +437,15 @@ impl FdmSolver {
                             if i >= 1 {
                                 v += 1.0 / hs[i];
                             }
-                            if i + 1 <= nd - 1 {
+                            if i + 1 < nd {
                                 v += 1.0 / hs[i + 1];
                             }
                             v / (h[i] * h[i])
                         })
                         .collect();
-                    let off: Vec<f64> = (0..nd - 1).map(|i| -1.0 / (h[i] * h[i + 1] * hs[i + 1])).collect();
+                    let off: Vec<f64> = (0..nd - 1)
+                        .map(|i| -1.0 / (h[i] * h[i + 1] * hs[i + 1]))
+                        .collect();
                     Axis1d::new(&diag, &off, h.iter().map(|x| 1.0 / x).collect())?
                 } else {
                     // Node second difference with zero values on the boundary nodes.
@@ -377,7 +458,11 @@ impl FdmSolver {
             }
             axes.push(per.try_into().unwrap());
         }
-        Ok(FdmSolver { axes: axes.try_into().unwrap(), layout: ops.edges, params })
+        Ok(FdmSolver {
+            axes: axes.try_into().unwrap(),
+            layout: ops.edges,
+            params,
+        })
     }
 
     fn par(&self) -> Par {
@@ -386,13 +471,19 @@ impl FdmSolver {
 
     /// Smallest eigenvalue of `Delta_1` over all components (> 0).
     pub fn min_eigenvalue(&self) -> f64 {
-        (0..3).map(|c| (0..3).map(|d| self.axes[c][d].lambda[0]).sum::<f64>()).fold(f64::INFINITY, f64::min)
+        (0..3)
+            .map(|c| (0..3).map(|d| self.axes[c][d].lambda[0]).sum::<f64>())
+            .fold(f64::INFINITY, f64::min)
     }
 
     /// Largest eigenvalue of `Delta_1` over all components.
     pub fn max_eigenvalue(&self) -> f64 {
         (0..3)
-            .map(|c| (0..3).map(|d| *self.axes[c][d].lambda.last().unwrap()).sum::<f64>())
+            .map(|c| {
+                (0..3)
+                    .map(|d| *self.axes[c][d].lambda.last().unwrap())
+                    .sum::<f64>()
+            })
             .fold(0.0, f64::max)
     }
 
@@ -402,7 +493,9 @@ impl FdmSolver {
         let b = &l.blocks[c];
         let mut lo = [0; 3];
         for d in 0..3 {
-            if b.origin[d] < full.origin[d] || b.origin[d] + b.shape[d] > full.origin[d] + full.shape[d] {
+            if b.origin[d] < full.origin[d]
+                || b.origin[d] + b.shape[d] > full.origin[d] + full.shape[d]
+            {
                 return Err(SolverError::ShapeMismatch {
                     what: "layout block outside the interior edges",
                     expected: full.shape[d],
@@ -439,8 +532,18 @@ impl FdmSolver {
     ) -> Result<SolveInfo, SolverError> {
         check_len("solve right-hand side", in_l.len * m, rhs.len())?;
         check_len("solve output", out_l.len * m, out.len())?;
-        require(m >= 1 && m <= work.rhs, "batch size", m as f64, "must be in 1..=workspace max_rhs")?;
-        require(coef.a >= 0.0 && coef.b >= 0.0 && coef.a + coef.b > 0.0, "K coefficients", coef.a, "need a, b >= 0, not both 0")?;
+        require(
+            m >= 1 && m <= work.rhs,
+            "batch size",
+            m as f64,
+            "must be in 1..=workspace max_rhs",
+        )?;
+        require(
+            coef.a >= 0.0 && coef.b >= 0.0 && coef.a + coef.b > 0.0,
+            "K coefficients",
+            coef.a,
+            "need a, b >= 0, not both 0",
+        )?;
         let par = self.par();
         let mut flops = 0.0;
         for c in 0..3 {
@@ -532,7 +635,16 @@ impl FdmSolver {
                 let d = order2[1];
                 let a = ax[d].v.as_ref().submatrix(olo[d], 0, oshape[d], full[d]);
                 if direct {
-                    apply_axis(a, d, free_a, shape, m, &mut out[out_off..out_off + olen], false, par);
+                    apply_axis(
+                        a,
+                        d,
+                        free_a,
+                        shape,
+                        m,
+                        &mut out[out_off..out_off + olen],
+                        false,
+                        par,
+                    );
                 } else {
                     apply_axis(a, d, free_a, shape, m, free_b, false, par);
                     for r in 0..m {
@@ -544,13 +656,23 @@ impl FdmSolver {
             flops += (f1 + f2) * m as f64;
         }
         if self.params.check_finite && out.iter().any(|x| !x.is_finite()) {
-            return Err(SolverError::NonFinite { field: "K^-1 solution", step: 0, time: f64::NAN });
+            return Err(SolverError::NonFinite {
+                field: "K^-1 solution",
+                step: 0,
+                time: f64::NAN,
+            });
         }
         Ok(SolveInfo { flops, rhs: m })
     }
 
     /// `out = K(a, b)^-1 rhs` on all interior edges (one right-hand side).
-    pub fn solve(&self, coef: KCoef, rhs: &[f64], out: &mut [f64], work: &mut FdmWorkspace) -> Result<SolveInfo, SolverError> {
+    pub fn solve(
+        &self,
+        coef: KCoef,
+        rhs: &[f64],
+        out: &mut [f64],
+        work: &mut FdmWorkspace,
+    ) -> Result<SolveInfo, SolverError> {
         self.solve_blocks(coef, &self.layout, rhs, &self.layout, out, 1, work)
     }
 
@@ -594,7 +716,16 @@ impl FdmSolver {
             let sc = &s[b.offset..b.offset + b.len()];
             let oc = &mut out[b.offset..b.offset + b.len()];
             for d in 0..3 {
-                apply_axis(self.axes[c][d].l.as_ref(), d, sc, b.shape, 1, oc, d > 0, par);
+                apply_axis(
+                    self.axes[c][d].l.as_ref(),
+                    d,
+                    sc,
+                    b.shape,
+                    1,
+                    oc,
+                    d > 0,
+                    par,
+                );
             }
         }
         Ok(())
@@ -602,7 +733,14 @@ impl FdmSolver {
 
     /// `out = K(a, b) s = *1 Delta_1 (a s + b Delta_1 s)`, using `tmp` (interior-edge
     /// length) as scratch.
-    pub fn apply_k(&self, coef: KCoef, s: &[f64], out: &mut [f64], tmp: &mut [f64], ops: &Operators) -> Result<(), SolverError> {
+    pub fn apply_k(
+        &self,
+        coef: KCoef,
+        s: &[f64],
+        out: &mut [f64],
+        tmp: &mut [f64],
+        ops: &Operators,
+    ) -> Result<(), SolverError> {
         self.apply_laplacian(s, tmp)?;
         for (t, x) in tmp.iter_mut().zip(s) {
             *t = coef.a * x + coef.b * *t;

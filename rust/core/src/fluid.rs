@@ -10,6 +10,8 @@
 //! volume-weighted average across one axis, products return to faces by the adjoint
 //! (plain) average. Both are second order on smoothly stretched grids.
 
+#![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
+
 use crate::operators::{stencil_sum, Operators, Term, Weight, PAR_MIN};
 use crate::params::FringeParams;
 use rayon::prelude::*;
@@ -53,19 +55,49 @@ impl ConvectionWork {
     pub fn new(ops: &Operators) -> ConvectionWork {
         let lo = std::array::from_fn(|d| {
             let (h, hs) = (ops.widths(d), ops.dual_widths(d));
-            (0..hs.len()).map(|i| if i == 0 || i == h.len() { 0.0 } else { h[i - 1] / (2.0 * hs[i]) }).collect()
+            (0..hs.len())
+                .map(|i| {
+                    if i == 0 || i == h.len() {
+                        0.0
+                    } else {
+                        h[i - 1] / (2.0 * hs[i])
+                    }
+                })
+                .collect()
         });
         let hi = std::array::from_fn(|d| {
             let (h, hs) = (ops.widths(d), ops.dual_widths(d));
-            (0..hs.len()).map(|i| if i == 0 || i == h.len() { 0.0 } else { h[i] / (2.0 * hs[i]) }).collect()
+            (0..hs.len())
+                .map(|i| {
+                    if i == 0 || i == h.len() {
+                        0.0
+                    } else {
+                        h[i] / (2.0 * hs[i])
+                    }
+                })
+                .collect()
         });
-        ConvectionWork { pa: vec![0.0; ops.edges.len], pb: vec![0.0; ops.edges.len], lo, hi }
+        ConvectionWork {
+            pa: vec![0.0; ops.edges.len],
+            pb: vec![0.0; ops.edges.len],
+            lo,
+            hi,
+        }
     }
 }
 
 /// `out[e] = omega[e] * <u_f>` on edge component `a`, the face velocity `u_f`
 /// averaged (volume-weighted) across the axis `g` that separates face and edge.
-fn edge_product(ops: &Operators, a: usize, f: usize, omega: &[f64], u: &[f64], lo: &[f64], hi: &[f64], out: &mut [f64]) {
+fn edge_product(
+    ops: &Operators,
+    a: usize,
+    f: usize,
+    omega: &[f64],
+    u: &[f64],
+    lo: &[f64],
+    hi: &[f64],
+    out: &mut [f64],
+) {
     let g = 3 - a - f;
     let fb = ops.faces.blocks[f];
     let eb = ops.edges.blocks[a];
@@ -109,15 +141,39 @@ fn edge_product(ops: &Operators, a: usize, f: usize, omega: &[f64], u: &[f64], l
 
 /// `n = -(omega x u)` on faces (velocity units). Only faces whose normal node is
 /// interior are meaningful (the others never reach an interior edge through `C^T`).
-pub fn convection(ops: &Operators, omega: &[f64], u: &[f64], work: &mut ConvectionWork, n: &mut [f64]) {
+pub fn convection(
+    ops: &Operators,
+    omega: &[f64],
+    u: &[f64],
+    work: &mut ConvectionWork,
+    n: &mut [f64],
+) {
     let el = ops.edges;
     {
         let pa = el.split_mut(&mut work.pa);
         let pb = el.split_mut(&mut work.pb);
         for (a, (xa, xb)) in pa.into_iter().zip(pb).enumerate() {
             let (f1, f2) = ((a + 1) % 3, (a + 2) % 3);
-            edge_product(ops, a, f1, omega, u, &work.lo[3 - a - f1], &work.hi[3 - a - f1], xa);
-            edge_product(ops, a, f2, omega, u, &work.lo[3 - a - f2], &work.hi[3 - a - f2], xb);
+            edge_product(
+                ops,
+                a,
+                f1,
+                omega,
+                u,
+                &work.lo[3 - a - f1],
+                &work.hi[3 - a - f1],
+                xa,
+            );
+            edge_product(
+                ops,
+                a,
+                f2,
+                omega,
+                u,
+                &work.lo[3 - a - f2],
+                &work.hi[3 - a - f2],
+                xb,
+            );
         }
     }
     // (omega x u)_c = omega_a u_b - omega_b u_a, (c, a, b) cyclic:
@@ -135,10 +191,30 @@ pub fn convection(ops: &Operators, omega: &[f64], u: &[f64], work: &mut Convecti
             out,
             &ops.faces.blocks[c],
             &[
-                Term { src: pa, sb: ba, shift: [0, 0, 0], w: -0.5 },
-                Term { src: pa, sb: ba, shift: eb, w: -0.5 },
-                Term { src: pb, sb: bb, shift: [0, 0, 0], w: 0.5 },
-                Term { src: pb, sb: bb, shift: ea, w: 0.5 },
+                Term {
+                    src: pa,
+                    sb: ba,
+                    shift: [0, 0, 0],
+                    w: -0.5,
+                },
+                Term {
+                    src: pa,
+                    sb: ba,
+                    shift: eb,
+                    w: -0.5,
+                },
+                Term {
+                    src: pb,
+                    sb: bb,
+                    shift: [0, 0, 0],
+                    w: 0.5,
+                },
+                Term {
+                    src: pb,
+                    sb: bb,
+                    shift: ea,
+                    w: 0.5,
+                },
             ],
         );
     }
@@ -157,7 +233,9 @@ impl Fringe {
         let x = &ops.grid.axes[0];
         let nodes: Vec<f64> = x.nodes.iter().map(|&v| p.rate(v)).collect();
         let cells: Vec<f64> = x.centers().iter().map(|&v| p.rate(v)).collect();
-        Fringe { rate: [nodes, cells.clone(), cells] }
+        Fringe {
+            rate: [nodes, cells.clone(), cells],
+        }
     }
 
     /// `n += -lambda(x) (u - u_inf)` on every face.
@@ -167,11 +245,13 @@ impl Fringe {
             let uc = ops.faces.comp(u, c);
             let r = &self.rate[c];
             let nx = b.shape[0];
-            out.par_chunks_mut(nx).zip(uc.par_chunks(nx)).for_each(|(o, uu)| {
-                for i in 0..nx {
-                    o[i] -= r[i] * (uu[i] - u_inf[c]);
-                }
-            });
+            out.par_chunks_mut(nx)
+                .zip(uc.par_chunks(nx))
+                .for_each(|(o, uu)| {
+                    for i in 0..nx {
+                        o[i] -= r[i] * (uu[i] - u_inf[c]);
+                    }
+                });
         }
     }
 
@@ -194,7 +274,9 @@ impl BodyForce {
     /// `n += g(t) f0`.
     pub fn add(&self, t: f64, n: &mut [f64]) {
         let g = (self.factor)(t);
-        n.par_iter_mut().zip(self.field.par_iter()).for_each(|(a, b)| *a += g * b);
+        n.par_iter_mut()
+            .zip(self.field.par_iter())
+            .for_each(|(a, b)| *a += g * b);
     }
 }
 
@@ -205,7 +287,11 @@ pub fn cfl_number(ops: &Operators, u: &[f64], dt: f64) -> f64 {
     let fl = &ops.faces;
     let (u0, u1, u2) = (fl.comp(u, 0), fl.comp(u, 1), fl.comp(u, 2));
     let (s0, s1, s2) = (fl.blocks[0].shape, fl.blocks[1].shape, fl.blocks[2].shape);
-    let ih = [ops.weight(Weight::InvH, 0), ops.weight(Weight::InvH, 1), ops.weight(Weight::InvH, 2)];
+    let ih = [
+        ops.weight(Weight::InvH, 0),
+        ops.weight(Weight::InvH, 1),
+        ops.weight(Weight::InvH, 2),
+    ];
     let m = (0..n[2])
         .into_par_iter()
         .map(|k| {
@@ -224,17 +310,24 @@ pub fn cfl_number(ops: &Operators, u: &[f64], dt: f64) -> f64 {
                     let c = u2[r2 + i].abs().max(u2[r2p + i].abs()) * cz;
                     let v = a + b + c;
                     // NaN compares false: propagate it explicitly.
-                    if !(v <= m) {
-                        m = if v.is_nan() { f64::NAN } else { v };
-                        if m.is_nan() {
-                            return m;
-                        }
+                    if v.is_nan() {
+                        return f64::NAN;
                     }
+                    m = m.max(v);
                 }
             }
             m
         })
-        .reduce(|| 0.0, |a, b| if a.is_nan() || b.is_nan() { f64::NAN } else { a.max(b) });
+        .reduce(
+            || 0.0,
+            |a, b| {
+                if a.is_nan() || b.is_nan() {
+                    f64::NAN
+                } else {
+                    a.max(b)
+                }
+            },
+        );
     m * dt
 }
 

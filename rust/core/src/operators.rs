@@ -27,6 +27,8 @@
 //! array index is `(i, j, k)` minus one along the two node axes. The same stencil code
 //! serves full arrays and sub-boxes ([`CellBox`]).
 
+#![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
+
 use crate::grid::Grid;
 use rayon::prelude::*;
 
@@ -72,7 +74,11 @@ impl Layout {
     fn from_parts(parts: [([usize; 3], [usize; 3]); 3]) -> Layout {
         let mut off = 0;
         let blocks = parts.map(|(origin, shape)| {
-            let b = Block { origin, shape, offset: off };
+            let b = Block {
+                origin,
+                shape,
+                offset: off,
+            };
             off += b.len();
             b
         });
@@ -140,7 +146,14 @@ impl Layout {
         let parts = self.split_mut(dst);
         for (c, out) in parts.into_iter().enumerate() {
             out.fill(0.0);
-            stencil_add(out, &self.blocks[c], sl.comp(src, c), &sl.blocks[c], [0, 0, 0], 1.0);
+            stencil_add(
+                out,
+                &self.blocks[c],
+                sl.comp(src, c),
+                &sl.blocks[c],
+                [0, 0, 0],
+                1.0,
+            );
         }
     }
 }
@@ -158,7 +171,9 @@ impl CellBox {
     /// so that all box edges are stream-function unknowns.
     pub fn new(grid: &Grid, lo: [usize; 3], hi: [usize; 3]) -> Option<CellBox> {
         let n = grid.cells();
-        (0..3).all(|d| lo[d] >= 1 && lo[d] < hi[d] && hi[d] < n[d]).then_some(CellBox { lo, hi })
+        (0..3)
+            .all(|d| lo[d] >= 1 && lo[d] < hi[d] && hi[d] < n[d])
+            .then_some(CellBox { lo, hi })
     }
 
     /// The smallest box whose cells cover `[lo, hi]` (coordinates), grown by `margin`
@@ -179,10 +194,18 @@ impl CellBox {
 
 /// `out[t] += w * src[t + shift]` in global coordinates, for every entry `t` of `ob`
 /// whose shifted position lies in `sb`.
-pub(crate) fn stencil_add(out: &mut [f64], ob: &Block, src: &[f64], sb: &Block, shift: [isize; 3], w: f64) {
+pub(crate) fn stencil_add(
+    out: &mut [f64],
+    ob: &Block,
+    src: &[f64],
+    sb: &Block,
+    shift: [isize; 3],
+    w: f64,
+) {
     let os = ob.shape;
     let ss = sb.shape;
-    let d: [isize; 3] = std::array::from_fn(|k| ob.origin[k] as isize + shift[k] - sb.origin[k] as isize);
+    let d: [isize; 3] =
+        std::array::from_fn(|k| ob.origin[k] as isize + shift[k] - sb.origin[k] as isize);
     let i0 = (-d[0]).max(0) as usize;
     let i1 = (ss[0] as isize - d[0]).min(os[0] as isize).max(i0 as isize) as usize;
     if i0 >= i1 || os[0] * os[1] == 0 {
@@ -246,9 +269,12 @@ pub(crate) fn stencil_sum(out: &mut [f64], ob: &Block, terms: &[Term<'_>]) {
     let mut pre = [([0isize; 3], 0usize, 0usize); 8];
     assert!(terms.len() <= pre.len());
     for (p, t) in pre.iter_mut().zip(terms) {
-        let d: [isize; 3] = std::array::from_fn(|k| ob.origin[k] as isize + t.shift[k] - t.sb.origin[k] as isize);
+        let d: [isize; 3] =
+            std::array::from_fn(|k| ob.origin[k] as isize + t.shift[k] - t.sb.origin[k] as isize);
         let i0 = (-d[0]).max(0) as usize;
-        let i1 = (t.sb.shape[0] as isize - d[0]).min(os[0] as isize).max(i0 as isize) as usize;
+        let i1 = (t.sb.shape[0] as isize - d[0])
+            .min(os[0] as isize)
+            .max(i0 as isize) as usize;
         *p = (d, i0, i1);
     }
     let body = |(k, plane): (usize, &mut [f64])| {
@@ -262,7 +288,8 @@ pub(crate) fn stencil_sum(out: &mut [f64], ob: &Block, terms: &[Term<'_>]) {
                 if i0 >= i1 || sk < 0 || sk >= ss[2] as isize || sj < 0 || sj >= ss[1] as isize {
                     continue;
                 }
-                let s0 = ((sj as usize + ss[1] * sk as usize) * ss[0]) as isize + d[0] + i0 as isize;
+                let s0 =
+                    ((sj as usize + ss[1] * sk as usize) * ss[0]) as isize + d[0] + i0 as isize;
                 let src = &t.src[s0 as usize..s0 as usize + (i1 - i0)];
                 let o = &mut row[i0..i1];
                 let w = t.w;
@@ -362,7 +389,8 @@ impl Operators {
         let n = grid.cells();
         let h = std::array::from_fn(|d| grid.axes[d].widths());
         let hs: [Vec<f64>; 3] = std::array::from_fn(|d| grid.axes[d].dual_widths());
-        let inv_h = std::array::from_fn(|d: usize| grid.axes[d].widths().iter().map(|x| 1.0 / x).collect());
+        let inv_h =
+            std::array::from_fn(|d: usize| grid.axes[d].widths().iter().map(|x| 1.0 / x).collect());
         let inv_hs = std::array::from_fn(|d| hs[d].iter().map(|x| 1.0 / x).collect());
         let m = n.iter().max().unwrap() + 1;
         Operators {
@@ -370,8 +398,16 @@ impl Operators {
             n,
             edges: Layout::interior_edges(grid),
             faces: Layout::faces(grid),
-            nodes: Block { origin: [1, 1, 1], shape: n.map(|x| x - 1), offset: 0 },
-            cells: Block { origin: [0, 0, 0], shape: n, offset: 0 },
+            nodes: Block {
+                origin: [1, 1, 1],
+                shape: n.map(|x| x - 1),
+                offset: 0,
+            },
+            cells: Block {
+                origin: [0, 0, 0],
+                shape: n,
+                offset: 0,
+            },
             h,
             inv_h,
             hs,
@@ -405,7 +441,11 @@ impl Operators {
     /// `w(c, d)` (component, axis).
     pub fn scale(&self, l: &Layout, v: &mut [f64], w: impl Fn(usize, usize) -> Weight) {
         for (c, part) in l.split_mut(v).into_iter().enumerate() {
-            let ws = [self.weight(w(c, 0), 0), self.weight(w(c, 1), 1), self.weight(w(c, 2), 2)];
+            let ws = [
+                self.weight(w(c, 0), 0),
+                self.weight(w(c, 1), 1),
+                self.weight(w(c, 2), 2),
+            ];
             scale_block(part, &l.blocks[c], ws);
         }
     }
@@ -473,7 +513,13 @@ impl Operators {
     }
     /// `q <- *2^-1 q` on faces.
     pub fn star2_inv(&self, q: &mut [f64]) {
-        self.scale(&self.faces, q, |c, d| if c == d { Weight::InvHs } else { Weight::H });
+        self.scale(&self.faces, q, |c, d| {
+            if c == d {
+                Weight::InvHs
+            } else {
+                Weight::H
+            }
+        });
     }
     /// `phi <- *0 phi` on interior nodes (dual volumes).
     pub fn star0(&self, phi: &mut [f64]) {
@@ -481,11 +527,19 @@ impl Operators {
     }
     /// `phi <- *0^-1 phi` on interior nodes.
     pub fn star0_inv(&self, phi: &mut [f64]) {
-        scale_block(phi, &self.nodes, [&self.inv_hs[0], &self.inv_hs[1], &self.inv_hs[2]]);
+        scale_block(
+            phi,
+            &self.nodes,
+            [&self.inv_hs[0], &self.inv_hs[1], &self.inv_hs[2]],
+        );
     }
     /// `p <- *3 p` on cells (1 / volume).
     pub fn star3(&self, p: &mut [f64]) {
-        scale_block(p, &self.cells, [&self.inv_h[0], &self.inv_h[1], &self.inv_h[2]]);
+        scale_block(
+            p,
+            &self.cells,
+            [&self.inv_h[0], &self.inv_h[1], &self.inv_h[2]],
+        );
     }
 
     /// Number of interior nodes.
@@ -506,10 +560,30 @@ impl Operators {
                 out,
                 &ql.blocks[c],
                 &[
-                    Term { src: sa, sb: ba, shift: [0, 0, 0], w: 1.0 },
-                    Term { src: sb, sb: bb, shift: e(a), w: 1.0 },
-                    Term { src: sa, sb: ba, shift: e(b), w: -1.0 },
-                    Term { src: sb, sb: bb, shift: [0, 0, 0], w: -1.0 },
+                    Term {
+                        src: sa,
+                        sb: ba,
+                        shift: [0, 0, 0],
+                        w: 1.0,
+                    },
+                    Term {
+                        src: sb,
+                        sb: bb,
+                        shift: e(a),
+                        w: 1.0,
+                    },
+                    Term {
+                        src: sa,
+                        sb: ba,
+                        shift: e(b),
+                        w: -1.0,
+                    },
+                    Term {
+                        src: sb,
+                        sb: bb,
+                        shift: [0, 0, 0],
+                        w: -1.0,
+                    },
                 ],
             );
         }
@@ -531,10 +605,30 @@ impl Operators {
                 out,
                 &rl.blocks[ed],
                 &[
-                    Term { src: q1, sb: b1, shift: [0, 0, 0], w: 1.0 },
-                    Term { src: q1, sb: b1, shift: neg(e(b)), w: -1.0 },
-                    Term { src: q2, sb: b2, shift: neg(e(a)), w: 1.0 },
-                    Term { src: q2, sb: b2, shift: [0, 0, 0], w: -1.0 },
+                    Term {
+                        src: q1,
+                        sb: b1,
+                        shift: [0, 0, 0],
+                        w: 1.0,
+                    },
+                    Term {
+                        src: q1,
+                        sb: b1,
+                        shift: neg(e(b)),
+                        w: -1.0,
+                    },
+                    Term {
+                        src: q2,
+                        sb: b2,
+                        shift: neg(e(a)),
+                        w: 1.0,
+                    },
+                    Term {
+                        src: q2,
+                        sb: b2,
+                        shift: [0, 0, 0],
+                        w: -1.0,
+                    },
                 ],
             );
         }

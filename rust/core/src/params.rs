@@ -1,5 +1,7 @@
 //! Parameters of the fluid solver and the grid presets, with validation.
 
+#![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
+
 use crate::error::{require, SolverError};
 use crate::grid::{Axis, AxisParams, Grid};
 use crate::scheme::SchemeKind;
@@ -18,7 +20,11 @@ pub struct FreeStream {
 
 impl Default for FreeStream {
     fn default() -> Self {
-        FreeStream { speed: 1.0, amplitude: 0.0, k: 0.0 }
+        FreeStream {
+            speed: 1.0,
+            amplitude: 0.0,
+            k: 0.0,
+        }
     }
 }
 
@@ -101,18 +107,63 @@ impl Default for FluidParams {
 impl FluidParams {
     /// Rejects parameters the solver cannot run with.
     pub fn validate(&self) -> Result<(), SolverError> {
-        require(self.dt > 0.0 && self.dt.is_finite(), "dt", self.dt, "must be positive and finite")?;
-        require(self.nu > 0.0 && self.nu.is_finite(), "nu", self.nu, "must be positive and finite")?;
-        require(self.cfl_max > 0.0, "cfl_max", self.cfl_max, "must be positive")?;
+        require(
+            self.dt > 0.0 && self.dt.is_finite(),
+            "dt",
+            self.dt,
+            "must be positive and finite",
+        )?;
+        require(
+            self.nu > 0.0 && self.nu.is_finite(),
+            "nu",
+            self.nu,
+            "must be positive and finite",
+        )?;
+        require(
+            self.cfl_max > 0.0,
+            "cfl_max",
+            self.cfl_max,
+            "must be positive",
+        )?;
         let fs = self.free_stream;
-        require(fs.speed.is_finite(), "free_stream.speed", fs.speed, "must be finite")?;
-        require(fs.amplitude >= 0.0 && fs.amplitude.is_finite(), "free_stream.amplitude", fs.amplitude, "must be >= 0")?;
-        require(fs.k >= 0.0 && fs.k.is_finite(), "free_stream.k", fs.k, "must be >= 0")?;
+        require(
+            fs.speed.is_finite(),
+            "free_stream.speed",
+            fs.speed,
+            "must be finite",
+        )?;
+        require(
+            fs.amplitude >= 0.0 && fs.amplitude.is_finite(),
+            "free_stream.amplitude",
+            fs.amplitude,
+            "must be >= 0",
+        )?;
+        require(
+            fs.k >= 0.0 && fs.k.is_finite(),
+            "free_stream.k",
+            fs.k,
+            "must be >= 0",
+        )?;
         if let Some(f) = self.fringe {
-            require(f.full > f.start, "fringe.full", f.full, "must exceed fringe.start")?;
-            require(f.strength >= 0.0, "fringe.strength", f.strength, "must be >= 0")?;
+            require(
+                f.full > f.start,
+                "fringe.full",
+                f.full,
+                "must exceed fringe.start",
+            )?;
+            require(
+                f.strength >= 0.0,
+                "fringe.strength",
+                f.strength,
+                "must be >= 0",
+            )?;
             // The explicit fringe term is stable under AB2 for lambda dt < 1; keep a margin.
-            require(f.strength * self.dt <= 0.5, "fringe.strength * dt", f.strength * self.dt, "must be <= 0.5 (explicit fringe)")?;
+            require(
+                f.strength * self.dt <= 0.5,
+                "fringe.strength * dt",
+                f.strength * self.dt,
+                "must be <= 0.5 (explicit fringe)",
+            )?;
         }
         Ok(())
     }
@@ -122,7 +173,11 @@ impl FluidParams {
 /// velocity expected anywhere (for a plate, a multiple of the largest free-stream speed
 /// of the design space).
 pub fn cfl_dt(grid: &Grid, u_max: f64, cfl: f64) -> f64 {
-    let hmin = grid.axes.iter().flat_map(|a| a.widths()).fold(f64::INFINITY, f64::min);
+    let hmin = grid
+        .axes
+        .iter()
+        .flat_map(|a| a.widths())
+        .fold(f64::INFINITY, f64::min);
     cfl * hmin / u_max
 }
 
@@ -184,11 +239,23 @@ impl DomainParams {
 
     pub fn validate(&self) -> Result<(), SolverError> {
         require(self.h > 0.0, "h", self.h, "must be positive")?;
-        require(self.ratio >= 1.0 && self.ratio < 2.0, "ratio", self.ratio, "must be in [1, 2)")?;
-        require(self.max_width >= self.h, "max_width", self.max_width, "must be >= h")?;
+        require(
+            self.ratio >= 1.0 && self.ratio < 2.0,
+            "ratio",
+            self.ratio,
+            "must be in [1, 2)",
+        )?;
+        require(
+            self.max_width >= self.h,
+            "max_width",
+            self.max_width,
+            "must be >= h",
+        )?;
         for d in 0..3 {
             require(
-                self.far_lo[d] <= self.box_lo[d] && self.box_lo[d] < self.box_hi[d] && self.box_hi[d] <= self.far_hi[d],
+                self.far_lo[d] <= self.box_lo[d]
+                    && self.box_lo[d] < self.box_hi[d]
+                    && self.box_hi[d] <= self.far_hi[d],
                 "box",
                 self.box_lo[d],
                 "need far_lo <= box_lo < box_hi <= far_hi on every axis",

@@ -12,6 +12,8 @@
 //! to one. Stage `k` starts at `t + c_k dt`, `c_k = sum_{j<k} (gamma_j + zeta_j)`.
 //! The implicit operator of a stage is `K = *1 Delta_1 (1/dt + nu beta Delta_1)`.
 
+#![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
+
 /// One stage.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Stage {
@@ -40,26 +42,64 @@ pub struct Scheme {
     pub startup: &'static [Stage],
 }
 
-const AB2CN: [Stage; 1] = [Stage { gamma: 1.5, zeta: -0.5, alpha: 0.5, beta: 0.5 }];
+const AB2CN: [Stage; 1] = [Stage {
+    gamma: 1.5,
+    zeta: -0.5,
+    alpha: 0.5,
+    beta: 0.5,
+}];
 /// Forward Euler / Crank-Nicolson: one local O(dt^2) error, so the global order stays 2.
-const EULERCN: [Stage; 1] = [Stage { gamma: 1.0, zeta: 0.0, alpha: 0.5, beta: 0.5 }];
+const EULERCN: [Stage; 1] = [Stage {
+    gamma: 1.0,
+    zeta: 0.0,
+    alpha: 0.5,
+    beta: 0.5,
+}];
 const RK3CN: [Stage; 3] = [
-    Stage { gamma: 8.0 / 15.0, zeta: 0.0, alpha: 4.0 / 15.0, beta: 4.0 / 15.0 },
-    Stage { gamma: 5.0 / 12.0, zeta: -17.0 / 60.0, alpha: 1.0 / 15.0, beta: 1.0 / 15.0 },
-    Stage { gamma: 3.0 / 4.0, zeta: -5.0 / 12.0, alpha: 1.0 / 6.0, beta: 1.0 / 6.0 },
+    Stage {
+        gamma: 8.0 / 15.0,
+        zeta: 0.0,
+        alpha: 4.0 / 15.0,
+        beta: 4.0 / 15.0,
+    },
+    Stage {
+        gamma: 5.0 / 12.0,
+        zeta: -17.0 / 60.0,
+        alpha: 1.0 / 15.0,
+        beta: 1.0 / 15.0,
+    },
+    Stage {
+        gamma: 3.0 / 4.0,
+        zeta: -5.0 / 12.0,
+        alpha: 1.0 / 6.0,
+        beta: 1.0 / 6.0,
+    },
 ];
 
 impl Scheme {
     pub fn new(kind: SchemeKind) -> Scheme {
         match kind {
-            SchemeKind::Ab2Cn => Scheme { kind, name: "AB2/CN", stages: &AB2CN, startup: &EULERCN },
-            SchemeKind::Rk3Cn => Scheme { kind, name: "RK3/CN (SMR91)", stages: &RK3CN, startup: &RK3CN },
+            SchemeKind::Ab2Cn => Scheme {
+                kind,
+                name: "AB2/CN",
+                stages: &AB2CN,
+                startup: &EULERCN,
+            },
+            SchemeKind::Rk3Cn => Scheme {
+                kind,
+                name: "RK3/CN (SMR91)",
+                stages: &RK3CN,
+                startup: &RK3CN,
+            },
         }
     }
 
     /// Every scheme, for tests that loop over them.
     pub fn all() -> [Scheme; 2] {
-        [Scheme::new(SchemeKind::Ab2Cn), Scheme::new(SchemeKind::Rk3Cn)]
+        [
+            Scheme::new(SchemeKind::Ab2Cn),
+            Scheme::new(SchemeKind::Rk3Cn),
+        ]
     }
 
     /// The stages of the next step: the start-up stages if there is no history yet.
@@ -99,7 +139,11 @@ mod tests {
                 let total: f64 = st.iter().map(|x| x.gamma + x.zeta).sum();
                 assert!((total - 1.0).abs() < 1e-14, "{}", s.name);
                 for x in st {
-                    assert!((x.alpha + x.beta - x.gamma - x.zeta).abs() < 1e-14, "{}", s.name);
+                    assert!(
+                        (x.alpha + x.beta - x.gamma - x.zeta).abs() < 1e-14,
+                        "{}",
+                        s.name
+                    );
                 }
             }
         }

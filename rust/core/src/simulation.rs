@@ -21,6 +21,8 @@
 //! immersed boundary: `f` from `Q f = E u* - U_b`, `s = s* - K^-1 C^T H f`), (d) the
 //! update of time and history.
 
+#![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
+
 use crate::error::{check_len, SolverError};
 use crate::fdm::{FdmParams, FdmSolver, FdmWorkspace, KCoef, SolveInfo};
 use crate::fluid::{self, BodyForce, ConvectionWork, Fringe};
@@ -154,7 +156,11 @@ impl Simulation {
     /// Delta_1)`, one per distinct `beta` (start-up step included). A forcing system
     /// builds its matrix for each.
     pub fn stage_coefs(&self) -> Vec<KCoef> {
-        self.scheme.betas().into_iter().map(|b| KCoef::implicit_stage(self.params.dt, self.params.nu, b)).collect()
+        self.scheme
+            .betas()
+            .into_iter()
+            .map(|b| KCoef::implicit_stage(self.params.dt, self.params.nu, b))
+            .collect()
     }
 
     /// Attaches the implicit forcing (immersed boundary).
@@ -210,7 +216,8 @@ impl Simulation {
         self.tmpf.copy_from_slice(q);
         self.ops.star2(&mut self.tmpf);
         self.ops.curl_t(&self.tmpf, &mut self.rhs);
-        self.fdm.solve(KCoef::poisson(), &self.rhs, &mut self.s, &mut self.work)?;
+        self.fdm
+            .solve(KCoef::poisson(), &self.rhs, &mut self.s, &mut self.work)?;
         self.time = time;
         self.has_prev = false;
         self.step = 0;
@@ -221,7 +228,8 @@ impl Simulation {
     pub fn fluxes(&self, q: &mut [f64]) -> Result<(), SolverError> {
         check_len("fluxes", self.ops.faces.len, q.len())?;
         self.ops.curl(&self.s, q);
-        self.ops.add_uniform_flux(self.params.free_stream.velocity(self.time), q);
+        self.ops
+            .add_uniform_flux(self.params.free_stream.velocity(self.time), q);
         Ok(())
     }
 
@@ -230,14 +238,20 @@ impl Simulation {
         check_len("velocity", self.ops.faces.len, u.len())?;
         let mut qs = vec![0.0; self.ops.faces.len];
         self.ops.curl(&self.s, &mut qs);
-        fluid::face_velocity(&self.ops, &qs, self.params.free_stream.velocity(self.time), u);
+        fluid::face_velocity(
+            &self.ops,
+            &qs,
+            self.params.free_stream.velocity(self.time),
+            u,
+        );
         Ok(())
     }
 
     /// `max |D u|` over cells (1 / time): zero to round-off by construction.
     pub fn max_divergence(&mut self) -> f64 {
         self.ops.curl(&self.s, &mut self.tmpf);
-        self.ops.add_uniform_flux(self.params.free_stream.velocity(self.time), &mut self.tmpf);
+        self.ops
+            .add_uniform_flux(self.params.free_stream.velocity(self.time), &mut self.tmpf);
         fluid::max_divergence(&self.ops, &self.tmpf, &mut self.cells)
     }
 
@@ -265,11 +279,20 @@ impl Simulation {
             bf.add(t, &mut self.n_cur);
         }
         // Velocity -> *2 flux: times area * hs / area = hs along the normal.
-        ops.scale(&ops.faces, &mut self.n_cur, |c, d| if c == d { Weight::Hs } else { Weight::One });
+        ops.scale(&ops.faces, &mut self.n_cur, |c, d| {
+            if c == d {
+                Weight::Hs
+            } else {
+                Weight::One
+            }
+        });
         // F = *2 (qs / dt - nu alpha C w) + gamma N + zeta N_prev.
         ops.curl(&self.w, &mut self.tmpf);
         let (inv_dt, va) = (1.0 / p.dt, p.nu * st.alpha);
-        self.tmpf.par_iter_mut().zip(self.qs.par_iter()).for_each(|(f, q)| *f = q * inv_dt - va * *f);
+        self.tmpf
+            .par_iter_mut()
+            .zip(self.qs.par_iter())
+            .for_each(|(f, q)| *f = q * inv_dt - va * *f);
         ops.star2(&mut self.tmpf);
         let (g, z) = (st.gamma, if use_prev { st.zeta } else { 0.0 });
         self.tmpf
@@ -292,7 +315,10 @@ impl Simulation {
         let stages = self.scheme.stages_for(self.has_prev);
         let dt = self.params.dt;
         let t0 = self.time;
-        let mut info = StepInfo { time: t0 + dt, ..Default::default() };
+        let mut info = StepInfo {
+            time: t0 + dt,
+            ..Default::default()
+        };
         for (k, st) in stages.iter().enumerate() {
             let tk = t0 + Scheme::stage_times(stages, k) * dt;
             let use_prev = k > 0 || self.has_prev;
@@ -303,18 +329,34 @@ impl Simulation {
                 self.last_cfl = cfl;
                 info.cfl = cfl;
                 if cfl.is_nan() {
-                    return Err(SolverError::NonFinite { field: "velocity", step: self.step, time: t0 });
+                    return Err(SolverError::NonFinite {
+                        field: "velocity",
+                        step: self.step,
+                        time: t0,
+                    });
                 }
                 if cfl > self.params.cfl_max {
-                    return Err(SolverError::CflExceeded { cfl, limit: self.params.cfl_max, step: self.step, time: t0 });
+                    return Err(SolverError::CflExceeded {
+                        cfl,
+                        limit: self.params.cfl_max,
+                        step: self.step,
+                        time: t0,
+                    });
                 }
             }
             // (b) s* = K^-1 rhs.
             let coef = KCoef::implicit_stage(dt, self.params.nu, st.beta);
-            let si: SolveInfo = self.fdm.solve(coef, &self.rhs, &mut self.s, &mut self.work).map_err(|e| match e {
-                SolverError::NonFinite { field, .. } => SolverError::NonFinite { field, step: self.step, time: tk },
-                e => e,
-            })?;
+            let si: SolveInfo = self
+                .fdm
+                .solve(coef, &self.rhs, &mut self.s, &mut self.work)
+                .map_err(|e| match e {
+                    SolverError::NonFinite { field, .. } => SolverError::NonFinite {
+                        field,
+                        step: self.step,
+                        time: tk,
+                    },
+                    e => e,
+                })?;
             info.solve_flops += si.flops;
             // (c) implicit forcing (immersed boundary).
             let t_end = t0 + Scheme::stage_times(stages, k + 1) * dt;
@@ -341,14 +383,21 @@ impl Simulation {
         self.time = t0 + dt;
         self.step += 1;
         if self.params.check_finite && !fluid::all_finite(&self.s) {
-            return Err(SolverError::NonFinite { field: "stream function", step: self.step, time: self.time });
+            return Err(SolverError::NonFinite {
+                field: "stream function",
+                step: self.step,
+                time: self.time,
+            });
         }
         Ok(info)
     }
 
     /// Advances `n` steps (stops at the first error).
     pub fn advance(&mut self, n: u64) -> Result<StepInfo, SolverError> {
-        let mut last = StepInfo { time: self.time, ..Default::default() };
+        let mut last = StepInfo {
+            time: self.time,
+            ..Default::default()
+        };
         for _ in 0..n {
             last = self.step()?;
         }

@@ -44,11 +44,20 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
 }
 
 /// No free stream: the walls are closed.
-const AT_REST: FreeStream = FreeStream { speed: 0.0, amplitude: 0.0, k: 0.0 };
+const AT_REST: FreeStream = FreeStream {
+    speed: 0.0,
+    amplitude: 0.0,
+    k: 0.0,
+};
 
 /// A smoothly stretched axis of `n` cells on [0, pi].
 fn axis(n: usize) -> Axis {
-    Axis { nodes: (0..=n).map(|i| i as f64 / n as f64).map(|x| PI * (x + 0.05 * (2.0 * PI * x).sin())).collect() }
+    Axis {
+        nodes: (0..=n)
+            .map(|i| i as f64 / n as f64)
+            .map(|x| PI * (x + 0.05 * (2.0 * PI * x).sin()))
+            .collect(),
+    }
 }
 
 fn grid(n: usize) -> Grid {
@@ -101,7 +110,8 @@ fn initial_stream_function(g: &Grid, sim: &Simulation) -> Vec<f64> {
         for j in 0..b.shape[1] {
             for i in 0..b.shape[0] {
                 let gi = [i + b.origin[0], j + b.origin[1], k + b.origin[2]];
-                s[b.index(gi).unwrap()] = x[gi[0]].sin() * y[gi[1]].sin() * (z[gi[2] + 1].sin() - z[gi[2]].sin());
+                s[b.index(gi).unwrap()] =
+                    x[gi[0]].sin() * y[gi[1]].sin() * (z[gi[2] + 1].sin() - z[gi[2]].sin());
             }
         }
     }
@@ -127,7 +137,11 @@ fn taylor_green(n: usize, params: FluidParams) -> (Grid, Simulation) {
         }
     }
     let nu = params.nu;
-    sim.set_body_force(BodyForce { field: f0, factor: Box::new(move |t| (-6.0 * nu * t).exp()) }).unwrap();
+    sim.set_body_force(BodyForce {
+        field: f0,
+        factor: Box::new(move |t| (-6.0 * nu * t).exp()),
+    })
+    .unwrap();
     (g, sim)
 }
 
@@ -150,7 +164,15 @@ fn run(sim: &mut Simulation, steps: u64) -> Vec<f64> {
 #[test]
 fn initial_fluxes_are_exact_face_integrals() {
     let _serial = serial();
-    let (g, sim) = taylor_green(10, FluidParams { nu: 0.05, dt: 0.01, free_stream: AT_REST, ..Default::default() });
+    let (g, sim) = taylor_green(
+        10,
+        FluidParams {
+            nu: 0.05,
+            dt: 0.01,
+            free_stream: AT_REST,
+            ..Default::default()
+        },
+    );
     let mut q = vec![0.0; sim.ops.faces.len];
     sim.fluxes(&mut q).unwrap();
     let ex = exact_fluxes(&g, &sim);
@@ -165,7 +187,12 @@ fn spatial_order_is_two_on_taylor_green() {
     let (t_end, steps) = (0.3, 60u64);
     let mut errs = Vec::new();
     for n in [8usize, 16, 32] {
-        let params = FluidParams { nu, dt: t_end / steps as f64, free_stream: AT_REST, ..Default::default() };
+        let params = FluidParams {
+            nu,
+            dt: t_end / steps as f64,
+            free_stream: AT_REST,
+            ..Default::default()
+        };
         let (g, mut sim) = taylor_green(n, params);
         let q = run(&mut sim, steps);
         let decay = (-3.0 * nu * t_end).exp();
@@ -173,13 +200,23 @@ fn spatial_order_is_two_on_taylor_green() {
         // Velocity error (flux error per face area), relative to the largest velocity.
         let mut du: Vec<f64> = q.iter().zip(&ex).map(|(a, b)| a - b).collect();
         let mut ue = ex.clone();
-        sim.ops.scale(&sim.ops.faces, &mut du, spanbo_core::operators::Operators::inv_area_weight);
-        sim.ops.scale(&sim.ops.faces, &mut ue, spanbo_core::operators::Operators::inv_area_weight);
+        sim.ops.scale(
+            &sim.ops.faces,
+            &mut du,
+            spanbo_core::operators::Operators::inv_area_weight,
+        );
+        sim.ops.scale(
+            &sim.ops.faces,
+            &mut ue,
+            spanbo_core::operators::Operators::inv_area_weight,
+        );
         errs.push(max_abs(&du) / max_abs(&ue));
     }
     let o1 = (errs[0] / errs[1]).log2();
     let o2 = (errs[1] / errs[2]).log2();
-    println!("Taylor-Green velocity errors (max, relative) {errs:?}; observed orders {o1:.3}, {o2:.3}");
+    println!(
+        "Taylor-Green velocity errors (max, relative) {errs:?}; observed orders {o1:.3}, {o2:.3}"
+    );
     assert!((o2 - 2.0).abs() <= 0.2, "spatial order {o2}");
     assert!(errs[2] < 2e-3);
 }
@@ -195,7 +232,11 @@ fn temporal_order_is_two_for_every_scheme() {
             nu: 0.05,
             dt: t_end / steps as f64,
             scheme: scheme.kind,
-            free_stream: FreeStream { speed: 0.5, amplitude: 0.5, k: 1.0 },
+            free_stream: FreeStream {
+                speed: 0.5,
+                amplitude: 0.5,
+                k: 1.0,
+            },
             ..Default::default()
         };
         let base = 20u64;
@@ -206,12 +247,26 @@ fn temporal_order_is_two_for_every_scheme() {
         for m in refine {
             let (_, mut sim) = taylor_green(12, params(base * m));
             let q = run(&mut sim, base * m);
-            errs.push(max_abs(&q.iter().zip(&reference).map(|(a, b)| a - b).collect::<Vec<_>>()) / max_abs(&reference));
+            errs.push(
+                max_abs(
+                    &q.iter()
+                        .zip(&reference)
+                        .map(|(a, b)| a - b)
+                        .collect::<Vec<_>>(),
+                ) / max_abs(&reference),
+            );
         }
         let o1 = (errs[0] / errs[1]).log2();
         let o2 = (errs[1] / errs[2]).log2();
-        println!("{}: errors {errs:?}, observed orders {o1:.3}, {o2:.3}", scheme.name);
-        assert!((o2 - 2.0).abs() <= 0.2, "{}: temporal order {o2}", scheme.name);
+        println!(
+            "{}: errors {errs:?}, observed orders {o1:.3}, {o2:.3}",
+            scheme.name
+        );
+        assert!(
+            (o2 - 2.0).abs() <= 0.2,
+            "{}: temporal order {o2}",
+            scheme.name
+        );
     }
 }
 
@@ -232,14 +287,24 @@ fn fringe_relaxes_to_the_free_stream_and_divergence_stays_zero() {
     let params = FluidParams {
         nu: 0.01,
         dt: 0.02,
-        free_stream: FreeStream { speed: 1.0, amplitude: 1.0, k: 0.49 },
-        fringe: Some(FringeParams { start: 2.5, full: 3.5, strength: 5.0 }),
+        free_stream: FreeStream {
+            speed: 1.0,
+            amplitude: 1.0,
+            k: 0.49,
+        },
+        fringe: Some(FringeParams {
+            start: 2.5,
+            full: 3.5,
+            strength: 5.0,
+        }),
         scheme: SchemeKind::Ab2Cn,
         ..Default::default()
     };
     let mut sim = Simulation::new(&g, params).unwrap();
     let el = sim.ops.edges;
-    let s0: Vec<f64> = (0..el.len).map(|i| 0.001 * ((i as f64) * 0.37).sin()).collect();
+    let s0: Vec<f64> = (0..el.len)
+        .map(|i| 0.001 * ((i as f64) * 0.37).sin())
+        .collect();
     sim.set_state(&s0, 0.0).unwrap();
     let energy_in_fringe = |sim: &Simulation| {
         let mut q = vec![0.0; sim.ops.faces.len];
@@ -273,24 +338,64 @@ fn fringe_relaxes_to_the_free_stream_and_divergence_stays_zero() {
 fn blow_up_and_bad_parameters_are_typed_errors() {
     let _serial = serial();
     let g = grid(8);
-    let bad = Simulation::new(&g, FluidParams { dt: 0.0, ..Default::default() });
-    assert!(matches!(bad, Err(SolverError::BadParameter { name: "dt", .. })));
-    let bad = Simulation::new(&g, FluidParams { nu: -1.0, ..Default::default() });
-    assert!(matches!(bad, Err(SolverError::BadParameter { name: "nu", .. })));
     let bad = Simulation::new(
         &g,
-        FluidParams { dt: 0.2, fringe: Some(FringeParams { start: 1.0, full: 2.0, strength: 10.0 }), ..Default::default() },
+        FluidParams {
+            dt: 0.0,
+            ..Default::default()
+        },
+    );
+    assert!(matches!(
+        bad,
+        Err(SolverError::BadParameter { name: "dt", .. })
+    ));
+    let bad = Simulation::new(
+        &g,
+        FluidParams {
+            nu: -1.0,
+            ..Default::default()
+        },
+    );
+    assert!(matches!(
+        bad,
+        Err(SolverError::BadParameter { name: "nu", .. })
+    ));
+    let bad = Simulation::new(
+        &g,
+        FluidParams {
+            dt: 0.2,
+            fringe: Some(FringeParams {
+                start: 1.0,
+                full: 2.0,
+                strength: 10.0,
+            }),
+            ..Default::default()
+        },
     );
     assert!(matches!(bad, Err(SolverError::BadParameter { .. })));
     // A time step far above the CFL limit.
-    let params = FluidParams { nu: 0.01, dt: 5.0, cfl_max: 1.0, free_stream: AT_REST, ..Default::default() };
+    let params = FluidParams {
+        nu: 0.01,
+        dt: 5.0,
+        cfl_max: 1.0,
+        free_stream: AT_REST,
+        ..Default::default()
+    };
     let (_, mut sim) = taylor_green(8, params);
     match sim.step() {
         Err(SolverError::CflExceeded { cfl, limit, .. }) => assert!(cfl > limit),
         other => panic!("expected CflExceeded, got {other:?}"),
     }
     // Non-finite state.
-    let (_, mut sim) = taylor_green(8, FluidParams { nu: 0.01, dt: 0.01, free_stream: AT_REST, ..Default::default() });
+    let (_, mut sim) = taylor_green(
+        8,
+        FluidParams {
+            nu: 0.01,
+            dt: 0.01,
+            free_stream: AT_REST,
+            ..Default::default()
+        },
+    );
     let mut s = sim.stream_function().to_vec();
     s[3] = f64::NAN;
     sim.set_state(&s, 0.0).unwrap();
@@ -306,20 +411,44 @@ fn a_step_allocates_no_arrays() {
     let params = FluidParams {
         nu: 0.01,
         dt: 0.01,
-        free_stream: FreeStream { speed: 1.0, amplitude: 0.5, k: 0.5 },
-        fringe: Some(FringeParams { start: 2.0, full: 2.8, strength: 2.0 }),
+        free_stream: FreeStream {
+            speed: 1.0,
+            amplitude: 0.5,
+            k: 0.5,
+        },
+        fringe: Some(FringeParams {
+            start: 2.0,
+            full: 2.8,
+            strength: 2.0,
+        }),
         ..Default::default()
     };
     for kind in [SchemeKind::Ab2Cn, SchemeKind::Rk3Cn] {
         // Large enough for the threaded code paths.
-        let (_, mut sim) = taylor_green(40, FluidParams { scheme: kind, ..params });
+        let (_, mut sim) = taylor_green(
+            40,
+            FluidParams {
+                scheme: kind,
+                ..params
+            },
+        );
         sim.advance(2).unwrap();
+        // The dense products keep a per-thread packing cache (sized from the L3 cache),
+        // created on a thread's first product: create it on every pool thread now.
+        rayon::broadcast(|_| {
+            let a = faer::Mat::<f64>::zeros(256, 256);
+            let mut c = faer::Mat::<f64>::zeros(256, 256);
+            faer::linalg::matmul::matmul(&mut c, faer::Accum::Replace, &a, &a, 1.0, faer::Par::Seq);
+        });
         let (n0, b0) = (ALLOCS.load(Ordering::SeqCst), BYTES.load(Ordering::SeqCst));
         let steps = 5;
         sim.advance(steps).unwrap();
         let n = ALLOCS.load(Ordering::SeqCst) - n0;
         let bytes = BYTES.load(Ordering::SeqCst) - b0;
         println!("{kind:?}: {n} heap allocations, {bytes} bytes in {steps} steps");
-        assert!(n as u64 <= 4 * steps && bytes as u64 <= 65536 * steps, "{kind:?}: {n} allocations, {bytes} bytes");
+        assert!(
+            n as u64 <= 4 * steps && bytes as u64 <= 65536 * steps,
+            "{kind:?}: {n} allocations, {bytes} bytes"
+        );
     }
 }

@@ -30,7 +30,11 @@ fn random_axis(rng: &mut Rng, n: usize) -> Axis {
 
 fn random_grid(seed: u64, n: [usize; 3]) -> Grid {
     let mut rng = Rng(seed);
-    Grid::new([random_axis(&mut rng, n[0]), random_axis(&mut rng, n[1]), random_axis(&mut rng, n[2])])
+    Grid::new([
+        random_axis(&mut rng, n[0]),
+        random_axis(&mut rng, n[1]),
+        random_axis(&mut rng, n[2]),
+    ])
 }
 
 fn max_abs(v: &[f64]) -> f64 {
@@ -134,7 +138,12 @@ fn edge_laplacian_is_separable_per_component() {
     ops.star1_inv(&mut dec);
     let mut sep = vec![0.0; ops.edges.len];
     fdm.apply_laplacian(&s, &mut sep).unwrap();
-    let err = dec.iter().zip(&sep).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) / max_abs(&dec);
+    let err = dec
+        .iter()
+        .zip(&sep)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max)
+        / max_abs(&dec);
     println!("separable vs DEC edge Laplacian: rel. max error {err:.2e}");
     assert!(err < 1e-12);
 }
@@ -191,7 +200,12 @@ fn vector_laplacian_commutes_with_curl() {
     fdm.apply_laplacian(&s, &mut l1).unwrap();
     let mut rhs = vec![0.0; ops.faces.len];
     ops.curl(&l1, &mut rhs);
-    let err = lhs.iter().zip(&rhs).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) / max_abs(&rhs);
+    let err = lhs
+        .iter()
+        .zip(&rhs)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max)
+        / max_abs(&rhs);
     println!("|Delta_2 C s - C Delta_1 s| / |C Delta_1 s| = {err:.2e}");
     assert!(err < 1e-12);
 }
@@ -204,15 +218,28 @@ fn fdm_inverts_the_assembled_operator() {
     let mut work = FdmWorkspace::new(&fdm, 1);
     let mut rng = Rng(17);
     let rhs = rng.vec(ops.edges.len);
-    for coef in [KCoef::implicit_stage(0.01, 1.0 / 300.0, 0.5), KCoef::implicit_stage(0.3, 0.1, 1.0 / 6.0), KCoef::poisson()] {
+    for coef in [
+        KCoef::implicit_stage(0.01, 1.0 / 300.0, 0.5),
+        KCoef::implicit_stage(0.3, 0.1, 1.0 / 6.0),
+        KCoef::poisson(),
+    ] {
         let mut s = vec![0.0; ops.edges.len];
         fdm.solve(coef, &rhs, &mut s, &mut work).unwrap();
         // K s = (P + g) (a s + b *1^-1 (P + g) s), all from the DEC operators.
         let mut l = star1_laplacian_dec(&ops, &s);
         ops.star1_inv(&mut l);
-        let inner: Vec<f64> = s.iter().zip(&l).map(|(x, y)| coef.a * x + coef.b * y).collect();
+        let inner: Vec<f64> = s
+            .iter()
+            .zip(&l)
+            .map(|(x, y)| coef.a * x + coef.b * y)
+            .collect();
         let ks = star1_laplacian_dec(&ops, &inner);
-        let res = ks.iter().zip(&rhs).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max) / max_abs(&rhs);
+        let res = ks
+            .iter()
+            .zip(&rhs)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max)
+            / max_abs(&rhs);
         println!("FDM residual against assembled K ({coef:?}): {res:.2e}");
         assert!(res < 1e-10);
     }
@@ -233,7 +260,8 @@ fn restricted_and_batched_solves_match_the_full_solve() {
     let mut work1 = FdmWorkspace::new(&fdm, 1);
     let mut workm = FdmWorkspace::new(&fdm, m);
     let mut out_box = vec![0.0; el.len * m];
-    fdm.solve_box_batch(coef, &el, &rhs_box, &mut out_box, m, &mut workm).unwrap();
+    fdm.solve_box_batch(coef, &el, &rhs_box, &mut out_box, m, &mut workm)
+        .unwrap();
     let mut worst: f64 = 0.0;
     for r in 0..m {
         let rb = &rhs_box[r * el.len..(r + 1) * el.len];
@@ -243,13 +271,29 @@ fn restricted_and_batched_solves_match_the_full_solve() {
         let mut sol = vec![0.0; ops.edges.len];
         fdm.solve(coef, &full, &mut sol, &mut work1).unwrap();
         let mut sol_from_box = vec![0.0; ops.edges.len];
-        fdm.solve_from_box(coef, &el, rb, &mut sol_from_box, &mut work1).unwrap();
+        fdm.solve_from_box(coef, &el, rb, &mut sol_from_box, &mut work1)
+            .unwrap();
         let mut restricted = vec![0.0; el.len];
         el.gather(&mut restricted, &ops.edges, &sol);
         let scale = max_abs(&sol);
-        worst = worst.max(max_abs(&sol.iter().zip(&sol_from_box).map(|(a, b)| a - b).collect::<Vec<_>>()) / scale);
+        worst = worst.max(
+            max_abs(
+                &sol.iter()
+                    .zip(&sol_from_box)
+                    .map(|(a, b)| a - b)
+                    .collect::<Vec<_>>(),
+            ) / scale,
+        );
         let ob = &out_box[r * el.len..(r + 1) * el.len];
-        worst = worst.max(max_abs(&restricted.iter().zip(ob).map(|(a, b)| a - b).collect::<Vec<_>>()) / scale);
+        worst = worst.max(
+            max_abs(
+                &restricted
+                    .iter()
+                    .zip(ob)
+                    .map(|(a, b)| a - b)
+                    .collect::<Vec<_>>(),
+            ) / scale,
+        );
     }
     println!("restricted / batched vs full solve: {worst:.2e}");
     assert!(worst < 1e-12);
@@ -289,19 +333,28 @@ fn poisson_solve_converges_at_second_order() {
     let mut errs = Vec::new();
     for n in [12usize, 24, 48] {
         let map = |xi: f64| xi + 0.08 * (2.0 * pi * xi).sin();
-        let ax = |m: usize| Axis { nodes: (0..=m).map(|i| map(i as f64 / m as f64)).collect() };
+        let ax = |m: usize| Axis {
+            nodes: (0..=m).map(|i| map(i as f64 / m as f64)).collect(),
+        };
         let grid = Grid::new([ax(n), ax(n + 2), ax(n - 2)]);
         let ops = Operators::new(&grid);
         let fdm = FdmSolver::new(&ops, FdmParams::default()).unwrap();
         let mut work = FdmWorkspace::new(&fdm, 1);
         let mut exact = vec![0.0; ops.edges.len];
         let b = ops.edges.blocks[2];
-        let (x, y, z) = (&grid.axes[0].nodes, &grid.axes[1].nodes, &grid.axes[2].nodes);
+        let (x, y, z) = (
+            &grid.axes[0].nodes,
+            &grid.axes[1].nodes,
+            &grid.axes[2].nodes,
+        );
         for k in 0..b.shape[2] {
             for j in 0..b.shape[1] {
                 for i in 0..b.shape[0] {
                     let g = [i + b.origin[0], j + b.origin[1], k + b.origin[2]];
-                    let v = (pi * x[g[0]]).sin() * (pi * y[g[1]]).sin() * ((pi * z[g[2] + 1]).sin() - (pi * z[g[2]]).sin()) / pi;
+                    let v = (pi * x[g[0]]).sin()
+                        * (pi * y[g[1]]).sin()
+                        * ((pi * z[g[2] + 1]).sin() - (pi * z[g[2]]).sin())
+                        / pi;
                     exact[b.index(g).unwrap()] = v;
                 }
             }
@@ -309,8 +362,10 @@ fn poisson_solve_converges_at_second_order() {
         let mut rhs: Vec<f64> = exact.iter().map(|v| 3.0 * pi * pi * v).collect();
         ops.star1(&mut rhs);
         let mut s = vec![0.0; ops.edges.len];
-        fdm.solve(KCoef::poisson(), &rhs, &mut s, &mut work).unwrap();
-        let err = max_abs(&s.iter().zip(&exact).map(|(a, b)| a - b).collect::<Vec<_>>()) / max_abs(&exact);
+        fdm.solve(KCoef::poisson(), &rhs, &mut s, &mut work)
+            .unwrap();
+        let err = max_abs(&s.iter().zip(&exact).map(|(a, b)| a - b).collect::<Vec<_>>())
+            / max_abs(&exact);
         errs.push(err);
     }
     let o1 = (errs[0] / errs[1]).log2();
@@ -332,7 +387,11 @@ fn rotational_convection_conserves_kinetic_energy() {
     ops.curl(&s, &mut qs);
     let mut u = vec![0.0; ops.faces.len];
     face_velocity(&ops, &qs, [0.0; 3], &mut u);
-    let (mut tmp, mut om, mut w) = (vec![0.0; ops.faces.len], vec![0.0; ops.edges.len], vec![0.0; ops.edges.len]);
+    let (mut tmp, mut om, mut w) = (
+        vec![0.0; ops.faces.len],
+        vec![0.0; ops.edges.len],
+        vec![0.0; ops.edges.len],
+    );
     vorticity(&ops, &qs, &mut tmp, &mut om, &mut w);
     let mut n = vec![0.0; ops.faces.len];
     let mut work = ConvectionWork::new(&ops);
@@ -340,7 +399,13 @@ fn rotational_convection_conserves_kinetic_energy() {
     // Face volumes: area * dual length = (*2)^-1 * area^2 ... directly: h_a h_b hs_c.
     let mut vol = vec![1.0; ops.faces.len];
     ops.scale(&ops.faces, &mut vol, Operators::area_weight);
-    ops.scale(&ops.faces, &mut vol, |c, d| if c == d { spanbo_core::operators::Weight::Hs } else { spanbo_core::operators::Weight::One });
+    ops.scale(&ops.faces, &mut vol, |c, d| {
+        if c == d {
+            spanbo_core::operators::Weight::Hs
+        } else {
+            spanbo_core::operators::Weight::One
+        }
+    });
     let p: f64 = (0..n.len()).map(|i| vol[i] * u[i] * n[i]).sum();
     let scale: f64 = (0..n.len()).map(|i| (vol[i] * u[i] * n[i]).abs()).sum();
     println!("energy exchange of the convection term: {p:.2e} (scale {scale:.2e})");
