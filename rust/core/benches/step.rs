@@ -89,6 +89,23 @@ fn main() {
         flops = fdm.solve(coef, &rhs, &mut corr, &mut work).unwrap().flops;
     }
     let full = t3.elapsed().as_secs_f64() / steps as f64;
+    // Batched box-restricted solves, the building block of the force system
+    // Q = E C K^-1 C^T H (one column per Lagrangian force component).
+    let m = 16;
+    let mut bwork = FdmWorkspace::new(&fdm, m);
+    let brhs: Vec<f64> = (0..bl.len * m)
+        .map(|i| ((i * 7919) % 1000) as f64 * 1e-6)
+        .collect();
+    let mut bout = vec![0.0; bl.len * m];
+    fdm.solve_box_batch(coef, &bl, &brhs, &mut bout, m, &mut bwork)
+        .unwrap();
+    let reps = 3;
+    let t4 = Instant::now();
+    for _ in 0..reps {
+        fdm.solve_box_batch(coef, &bl, &brhs, &mut bout, m, &mut bwork)
+            .unwrap();
+    }
+    let per_col = t4.elapsed().as_secs_f64() / (reps * m) as f64;
     let cells = grid.num_cells();
     println!(
         "grid {} x {} x {} = {} cells, edges {}, box {:?}..{:?}",
@@ -105,6 +122,12 @@ fn main() {
         "step incl. IB correction solve: {:.4} s/step ({:.3} s per M cell-steps)",
         fluid + from_box,
         (fluid + from_box) / (cells as f64 / 1e6)
+    );
+    println!(
+        "box-restricted batched K^-1 ({m} rhs, box {} edges): {:.2} ms per rhs, ~{:.1} s for 3 x 26 x 51 columns",
+        bl.len,
+        per_col * 1e3,
+        per_col * 3978.0
     );
     println!(
         "div max {:.2e}, cfl {:.3}, peak RSS {:.0} MB",

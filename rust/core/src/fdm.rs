@@ -341,59 +341,71 @@ fn line_solves(
         let at = |p: &SyncPtr, k: usize| unsafe {
             std::slice::from_raw_parts_mut(p.get().add(k * plane + q * n0), n0)
         };
+        let lx = &lx[..n0];
         let lq = ly[q];
         let mo_at = |k: usize| if k + 1 < nz { mo[k] } else { 0.0 };
         // T1 x = r: forward elimination (cp holds the modified super-diagonal).
-        for k in 0..nz {
+        {
+            let (d, c) = (at(&data_ptr, 0), at(&cp_ptr, 0));
+            let (b0, m0, on) = (bz[0], md[0], mo_at(0));
+            for ((d, c), l) in d.iter_mut().zip(c.iter_mut()).zip(lx) {
+                let inv = 1.0 / ((l + lq) * b0 + m0);
+                *c = on * inv;
+                *d *= inv;
+            }
+        }
+        for k in 1..nz {
             let (d, c) = (at(&data_ptr, k), at(&cp_ptr, k));
-            let on = mo_at(k);
-            if k == 0 {
-                for p in 0..n0 {
-                    let inv = 1.0 / ((lx[p] + lq) * bz[0] + md[0]);
-                    c[p] = on * inv;
-                    d[p] *= inv;
-                }
-            } else {
-                let (dp, cpp) = (at(&data_ptr, k - 1), at(&cp_ptr, k - 1));
-                let o = mo[k - 1];
-                for p in 0..n0 {
-                    let inv = 1.0 / ((lx[p] + lq) * bz[k] + md[k] - o * cpp[p]);
-                    c[p] = on * inv;
-                    d[p] = (d[p] - o * dp[p]) * inv;
-                }
+            let (dp, cpp) = (at(&data_ptr, k - 1), at(&cp_ptr, k - 1));
+            let (o, on, bk, mk) = (mo[k - 1], mo_at(k), bz[k], md[k]);
+            for ((((d, c), l), dp), cpp) in d
+                .iter_mut()
+                .zip(c.iter_mut())
+                .zip(lx)
+                .zip(dp.iter())
+                .zip(cpp.iter())
+            {
+                let inv = 1.0 / ((l + lq) * bk + mk - o * cpp);
+                *c = on * inv;
+                *d = (*d - o * dp) * inv;
             }
         }
         for k in (0..nz - 1).rev() {
             let (d, c, dn) = (at(&data_ptr, k), at(&cp_ptr, k), at(&data_ptr, k + 1));
-            for p in 0..n0 {
-                d[p] -= c[p] * dn[p];
+            for ((d, c), dn) in d.iter_mut().zip(c.iter()).zip(dn.iter()) {
+                *d -= c * dn;
             }
         }
         // Multiply by B, then T2 x = r.
-        for k in 0..nz {
+        {
+            let (d, c) = (at(&data_ptr, 0), at(&cp_ptr, 0));
+            let (b0, m0, on) = (bz[0], b * md[0], b * mo_at(0));
+            for ((d, c), l) in d.iter_mut().zip(c.iter_mut()).zip(lx) {
+                let inv = 1.0 / ((a + b * (l + lq)) * b0 + m0);
+                *c = on * inv;
+                *d *= b0 * inv;
+            }
+        }
+        for k in 1..nz {
             let (d, c) = (at(&data_ptr, k), at(&cp_ptr, k));
-            let bk = bz[k];
-            let on = b * mo_at(k);
-            if k == 0 {
-                for p in 0..n0 {
-                    let inv = 1.0 / ((a + b * (lx[p] + lq)) * bk + b * md[0]);
-                    c[p] = on * inv;
-                    d[p] *= bk * inv;
-                }
-            } else {
-                let (dp, cpp) = (at(&data_ptr, k - 1), at(&cp_ptr, k - 1));
-                let o = b * mo[k - 1];
-                for p in 0..n0 {
-                    let inv = 1.0 / ((a + b * (lx[p] + lq)) * bk + b * md[k] - o * cpp[p]);
-                    c[p] = on * inv;
-                    d[p] = (d[p] * bk - o * dp[p]) * inv;
-                }
+            let (dp, cpp) = (at(&data_ptr, k - 1), at(&cp_ptr, k - 1));
+            let (o, on, bk, mk) = (b * mo[k - 1], b * mo_at(k), bz[k], b * md[k]);
+            for ((((d, c), l), dp), cpp) in d
+                .iter_mut()
+                .zip(c.iter_mut())
+                .zip(lx)
+                .zip(dp.iter())
+                .zip(cpp.iter())
+            {
+                let inv = 1.0 / ((a + b * (l + lq)) * bk + mk - o * cpp);
+                *c = on * inv;
+                *d = (*d * bk - o * dp) * inv;
             }
         }
         for k in (0..nz - 1).rev() {
             let (d, c, dn) = (at(&data_ptr, k), at(&cp_ptr, k), at(&data_ptr, k + 1));
-            for p in 0..n0 {
-                d[p] -= c[p] * dn[p];
+            for ((d, c), dn) in d.iter_mut().zip(c.iter()).zip(dn.iter()) {
+                *d -= c * dn;
             }
         }
     });
@@ -556,6 +568,10 @@ impl FdmSolver {
             let olen = oshape[0] * oshape[1] * oshape[2];
             let in_off = in_l.blocks[c].offset;
             let out_off = out_l.blocks[c].offset;
+            if m > 1 {
+                flops += self.component_batch(coef, c, in_l, rhs, out_l, out, m, work, par);
+                continue;
+            }
             let direct = m == 1;
             // (1) Forward V^T along x and y; the data ends in b1 with shape
             // [n0, n1, ishape2] x m.
@@ -663,6 +679,92 @@ impl FdmSolver {
             });
         }
         Ok(SolveInfo { flops, rhs: m })
+    }
+
+    /// Component `c` of a batched solve (`m > 1`): the x transforms act on the whole
+    /// batch (box-sized data), the y transforms and z-line solves one right-hand side
+    /// at a time so that the full-size intermediates stay in cache. Returns the flops.
+    fn component_batch(
+        &self,
+        coef: KCoef,
+        c: usize,
+        in_l: &Layout,
+        rhs: &[f64],
+        out_l: &Layout,
+        out: &mut [f64],
+        m: usize,
+        work: &mut FdmWorkspace,
+        par: Par,
+    ) -> f64 {
+        let (ilo, ishape) = self.ranges(in_l, c).expect("checked by the caller");
+        let (olo, oshape) = self.ranges(out_l, c).expect("checked by the caller");
+        let full = self.layout.blocks[c].shape;
+        let ax = &self.axes[c];
+        let [b0, b1, b2] = &mut work.buf;
+        let ilen = ishape[0] * ishape[1] * ishape[2];
+        let olen = oshape[0] * oshape[1] * oshape[2];
+        let (in_off, out_off) = (in_l.blocks[c].offset, out_l.blocks[c].offset);
+        let plane = full[0] * full[1];
+        let nfull = plane * full[2];
+        // Gather, then V_x^T on the whole batch: b1 -> b0, shape [n0, i1, i2] x m.
+        for r in 0..m {
+            let s = r * in_l.len + in_off;
+            b1[r * ilen..(r + 1) * ilen].copy_from_slice(&rhs[s..s + ilen]);
+        }
+        let a = ax[0].vt.as_ref().submatrix(0, ilo[0], full[0], ishape[0]);
+        apply_axis(a, 0, b1, ishape, m, b0, false, par);
+        let mut flops = 2.0 * (full[0] * ilen * m) as f64;
+        let s_in = [full[0], ishape[1], ishape[2]];
+        let len_in = s_in[0] * s_in[1] * s_in[2];
+        let s_out = [full[0], oshape[1], oshape[2]];
+        let len_out = s_out[0] * s_out[1] * s_out[2];
+        let (t1, rest) = b2.split_at_mut(nfull);
+        let (t2, rest) = rest.split_at_mut(nfull);
+        let t3 = &mut rest[..nfull];
+        for r in 0..m {
+            // V_y^T: [n0, i1, i2] -> [n0, n1, i2] (t1), embed into full lines (t2).
+            let ay = ax[1].vt.as_ref().submatrix(0, ilo[1], full[1], ishape[1]);
+            apply_axis(
+                ay,
+                1,
+                &b0[r * len_in..(r + 1) * len_in],
+                s_in,
+                1,
+                t1,
+                false,
+                par,
+            );
+            t2.fill(0.0);
+            t2[ilo[2] * plane..(ilo[2] + ishape[2]) * plane]
+                .copy_from_slice(&t1[..plane * ishape[2]]);
+            line_solves(coef, &ax[0].lambda, &ax[1].lambda, &ax[2], full, t2, t3);
+            // Restrict the z-range, V_y: [n0, n1, o2] -> [n0, o1, o2] into b1 slot r.
+            let zr = &t2[olo[2] * plane..(olo[2] + oshape[2]) * plane];
+            let ay = ax[1].v.as_ref().submatrix(olo[1], 0, oshape[1], full[1]);
+            apply_axis(
+                ay,
+                1,
+                zr,
+                [full[0], full[1], oshape[2]],
+                1,
+                &mut b1[r * len_out..(r + 1) * len_out],
+                false,
+                par,
+            );
+        }
+        flops += m as f64
+            * (2.0 * (full[0] * ishape[1] * ishape[2] * full[1]) as f64
+                + 16.0 * nfull as f64
+                + 2.0 * (full[0] * full[1] * oshape[2] * oshape[1]) as f64);
+        // V_x on the whole batch: b1 -> b0, then scatter.
+        let a = ax[0].v.as_ref().submatrix(olo[0], 0, oshape[0], full[0]);
+        apply_axis(a, 0, b1, s_out, m, b0, false, par);
+        flops += 2.0 * (oshape[0] * len_out * m) as f64;
+        for r in 0..m {
+            let s = r * out_l.len + out_off;
+            out[s..s + olen].copy_from_slice(&b0[r * olen..(r + 1) * olen]);
+        }
+        flops
     }
 
     /// `out = K(a, b)^-1 rhs` on all interior edges (one right-hand side).

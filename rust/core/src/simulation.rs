@@ -233,7 +233,7 @@ impl Simulation {
         Ok(())
     }
 
-    /// The face velocities `u = C s / area + u_inf(t)`.
+    /// The face velocities `u = C s / area + u_inf(t)` (a diagnostic; allocates).
     pub fn velocity(&self, u: &mut [f64]) -> Result<(), SolverError> {
         check_len("velocity", self.ops.faces.len, u.len())?;
         let mut qs = vec![0.0; self.ops.faces.len];
@@ -244,6 +244,46 @@ impl Simulation {
             self.params.free_stream.velocity(self.time),
             u,
         );
+        Ok(())
+    }
+
+    /// Cell-centred velocity, `out[c * n_cells + cell]` = mean of the two face
+    /// velocities of component `c` of the cell (x-fastest cell order; a diagnostic
+    /// for visualisation; allocates).
+    pub fn cell_velocity(&self, out: &mut [f64]) -> Result<(), SolverError> {
+        let nc = self.ops.cells.len();
+        check_len("cell velocity", 3 * nc, out.len())?;
+        let mut u = vec![0.0; self.ops.faces.len];
+        self.velocity(&mut u)?;
+        let n = self.ops.n;
+        for c in 0..3 {
+            let fb = self.ops.faces.blocks[c];
+            let uc = self.ops.faces.comp(&u, c);
+            let stride = [1, fb.shape[0], fb.shape[0] * fb.shape[1]][c];
+            let oc = &mut out[c * nc..(c + 1) * nc];
+            oc.par_chunks_mut(n[0] * n[1])
+                .enumerate()
+                .for_each(|(k, plane)| {
+                    for j in 0..n[1] {
+                        for i in 0..n[0] {
+                            let f = i + fb.shape[0] * (j + fb.shape[1] * k);
+                            plane[i + n[0] * j] = 0.5 * (uc[f] + uc[f + stride]);
+                        }
+                    }
+                });
+        }
+        Ok(())
+    }
+
+    /// The vorticity on interior edges (layout `ops.edges`): circulation of the
+    /// velocity around each edge's dual face over its area (a diagnostic; allocates).
+    pub fn vorticity(&self, omega: &mut [f64]) -> Result<(), SolverError> {
+        check_len("vorticity", self.ops.edges.len, omega.len())?;
+        let mut qs = vec![0.0; self.ops.faces.len];
+        self.ops.curl(&self.s, &mut qs);
+        let mut tmp = vec![0.0; self.ops.faces.len];
+        let mut w = vec![0.0; self.ops.edges.len];
+        fluid::vorticity(&self.ops, &qs, &mut tmp, omega, &mut w);
         Ok(())
     }
 

@@ -452,3 +452,64 @@ fn a_step_allocates_no_arrays() {
         );
     }
 }
+
+#[test]
+fn diagnostics_match_the_taylor_green_field() {
+    // Cell-centred velocity and edge vorticity of the initial field against the
+    // exact values, second-order close on a 24^3 grid.
+    let _serial = serial();
+    let (g, sim) = taylor_green(
+        24,
+        FluidParams {
+            nu: 0.05,
+            dt: 0.01,
+            free_stream: AT_REST,
+            ..Default::default()
+        },
+    );
+    let nc = sim.ops.cells.len();
+    let mut uc = vec![0.0; 3 * nc];
+    sim.cell_velocity(&mut uc).unwrap();
+    let mut err: f64 = 0.0;
+    for k in 0..g.cells()[2] {
+        for j in 0..g.cells()[1] {
+            for i in 0..g.cells()[0] {
+                let p = [
+                    g.axes[0].center(i),
+                    g.axes[1].center(j),
+                    g.axes[2].center(k),
+                ];
+                let ex = [
+                    p[0].sin() * p[1].cos() * p[2].cos(),
+                    -p[0].cos() * p[1].sin() * p[2].cos(),
+                    0.0,
+                ];
+                let cell = sim.ops.cells.index([i, j, k]).unwrap();
+                for c in 0..3 {
+                    err = err.max((uc[c * nc + cell] - ex[c]).abs());
+                }
+            }
+        }
+    }
+    let mut om = vec![0.0; sim.ops.edges.len];
+    sim.vorticity(&mut om).unwrap();
+    let mut werr: f64 = 0.0;
+    for c in 0..3 {
+        let b = sim.ops.edges.blocks[c];
+        for k in 0..b.shape[2] {
+            for j in 0..b.shape[1] {
+                for i in 0..b.shape[0] {
+                    let gi = [i + b.origin[0], j + b.origin[1], k + b.origin[2]];
+                    let p = g.edge_pos(c, gi);
+                    let (sx, cx) = p[0].sin_cos();
+                    let (sy, cy) = p[1].sin_cos();
+                    let (sz, cz) = p[2].sin_cos();
+                    let ex = [-cx * sy * sz, -sx * cy * sz, 2.0 * sx * sy * cz][c];
+                    werr = werr.max((om[b.index(gi).unwrap()] - ex).abs());
+                }
+            }
+        }
+    }
+    println!("cell velocity error {err:.2e}, vorticity error {werr:.2e}");
+    assert!(err < 0.02 && werr < 0.05);
+}
