@@ -257,7 +257,8 @@ fn cached_factors_rebuild_the_same_forcing() {
     ));
 }
 
-/// Timing of the force-system build on the study's domain (run by hand:
+/// Timing of the force-system build and of steps with and without the immersed boundary
+/// on the study's domain (run by hand:
 /// `SPANBO_IB_H=0.08 cargo test --release --test ib_fluid build_time -- --ignored --nocapture`).
 #[test]
 #[ignore]
@@ -286,18 +287,45 @@ fn build_time_on_the_study_domain() {
     }
     let grid = dom.grid().unwrap();
     let body = Body::flat_plate(&plate, h).unwrap();
+    // dt for a speed of 3 at CFL 0.5: the impulsive start with the plate in the flow
+    // reaches a CFL number of 1.0 at h = 0.04 with a speed of 2.
+    let params = FluidParams {
+        dt: cfl_dt(&grid, 3.0, 0.5),
+        free_stream: FreeStream {
+            speed: 1.0,
+            amplitude: 1.0,
+            k: 0.49,
+        },
+        ..Default::default()
+    };
     let t = Instant::now();
-    let ops = Operators::new(&grid);
-    let fdm = FdmSolver::new(&ops, FdmParams::default()).unwrap();
-    let fdm_s = t.elapsed().as_secs_f64();
-    let coef = KCoef::implicit_stage(cfl_dt(&grid, 2.0, 0.5), 1.0 / 300.0, 0.5);
+    let mut sim = Simulation::new(&grid, params).unwrap();
+    let setup_s = t.elapsed().as_secs_f64();
+    // Minimum over repetitions: robust to other work on the machine.
+    let min_time = |n: usize, f: &mut dyn FnMut()| {
+        (0..n)
+            .map(|_| {
+                let t = Instant::now();
+                f();
+                t.elapsed().as_secs_f64()
+            })
+            .fold(f64::INFINITY, f64::min)
+    };
+    let steps = 10;
+    sim.advance(2).unwrap();
+    let fluid_step = min_time(steps, &mut || {
+        sim.step().unwrap();
+    });
     let t = Instant::now();
     let ib = ImmersedBoundary::build(
-        &ops,
-        &fdm,
-        &[coef],
+        &sim.ops,
+        &sim.fdm(),
+        &sim.stage_coefs(),
         &body,
-        &ImmersedBoundaryParams::default(),
+        &ImmersedBoundaryParams {
+            kernel,
+            ..Default::default()
+        },
     )
     .unwrap();
     let total = t.elapsed().as_secs_f64();
@@ -306,14 +334,58 @@ fn build_time_on_the_study_domain() {
     let n = info.n_dof;
     let mut f = vec![0.0; n];
     let rhs = vec![1.0; n];
-    let t = Instant::now();
-    for _ in 0..10 {
-        ib.systems()[0].1.solve_forces(&rhs, &mut f);
-    }
-    let solve_s = t.elapsed().as_secs_f64() / 10.0;
+    let solve_s = min_time(10, &mut || ib.systems()[0].1.solve_forces(&rhs, &mut f));
+    // Spectrum of S = L L^T (small systems only).
+    let spectrum = if n <= 2000 {
+        let sys = &ib.systems()[0].1;
+        let mut sm = faer::Mat::<f64>::zeros(n, n);
+        let mut col = vec![0.0; n];
+        for j in 0..n {
+            let mut e = vec![0.0; n];
+            e[j] = 1.0;
+            sys.apply_s(&e, &mut col);
+            for i in 0..n {
+                sm[(i, j)] = col[i];
+            }
+        }
+        let ev = sm.self_adjoint_eigenvalues(faer::Side::Lower).unwrap();
+        format!(
+            "eigenvalues of S {:.4e} .. {:.4e} (condition {:.1})",
+            ev[0],
+            ev[n - 1],
+            ev[n - 1] / ev[0]
+        )
+    } else {
+        String::from("spectrum not computed")
+    };
+    // The plate in the flow from t = 0 (the impulsive start).
+    let mut sim = Simulation::new(&grid, params).unwrap();
+    sim.set_forcing(Box::new(ib));
+    sim.advance(2).unwrap();
+    let ib_step = min_time(steps, &mut || {
+        sim.step().unwrap();
+    });
+    let cfl = sim.last_cfl();
+    // The solves of a step: the fluid's full K^-1, and the IB's K^-1 from the box.
+    let fdm = sim.fdm();
+    let coef = sim.stage_coefs()[0];
+    let mut work = FdmWorkspace::new(&fdm, 1);
+    let box_l = spanbo_core::operators::Layout::box_edges(&b);
+    let rhs_box = vec![1.0; box_l.len];
+    let rhs_full = vec![1.0; sim.ops.edges.len];
+    let mut out = vec![0.0; sim.ops.edges.len];
+    let full_solve = min_time(5, &mut || {
+        fdm.solve(coef, &rhs_full, &mut out, &mut work).unwrap();
+    });
+    let box_solve = min_time(5, &mut || {
+        fdm.solve_from_box(coef, &box_l, &rhs_box, &mut out, &mut work)
+            .unwrap();
+    });
     println!(
-        "h = {h}: cells {:?} = {}, box {:?}..{:?}, points {}, dof {n}, batch {}, fdm setup {fdm_s:.2} s, \
-         assemble {:.2} s, factor {:.2} s, total {total:.2} s, solve_forces {:.4} s, cond >= {:.3e}",
+        "h = {h}: cells {:?} = {}, IB box {:?}..{:?}, points {}, dof {n}, batch {}, fluid setup {setup_s:.2} s, \
+         IB assemble {:.2} s, factor {:.2} s, total {total:.2} s, solve_forces {:.4} s, cond >= {:.3e}; \
+         step without IB {fluid_step:.3} s, with IB {ib_step:.3} s (CFL {cfl:.3} at step 12; minima over 10 steps); \
+         full K^-1 {full_solve:.4} s, K^-1 from the box {box_solve:.4} s; {spectrum}",
         grid.cells(),
         grid.num_cells(),
         b.lo,
