@@ -66,6 +66,17 @@ impl Kernel {
         }
     }
 
+    /// Cells on each side of the cell holding a point that its stencil reaches, on a
+    /// staggered lattice (nodes and cell centres): `ceil(support - 1/2)`, 1 for
+    /// [`Kernel::Roma3`] and 2 for [`Kernel::Peskin4`].
+    #[inline]
+    pub fn reach(self) -> usize {
+        match self {
+            Kernel::Roma3 => 1,
+            Kernel::Peskin4 => 2,
+        }
+    }
+
     /// Number of lattice points a 1-D stencil can touch (`3` or `4`).
     #[inline]
     pub fn width(self) -> usize {
@@ -144,6 +155,29 @@ mod tests {
                 let want = if k == Kernel::Roma3 { 0.5 } else { 0.375 };
                 assert!((sq - want).abs() < 1e-14, "{k:?} sum phi^2 {sq} at {s}");
             }
+        }
+    }
+
+    #[test]
+    fn reach_bounds_the_stencil_on_a_staggered_lattice() {
+        // A point at s in [0, 1) (in cells from the node starting its cell) touches nodes k
+        // and centres j + 1/2 only within the cells -reach ..= reach.
+        for k in [Kernel::Roma3, Kernel::Peskin4] {
+            let r = k.reach() as i64;
+            let mut widest = 0;
+            for i in 0..1000 {
+                let s = i as f64 / 1000.0;
+                for j in -5i64..=5 {
+                    if k.phi(s - (j as f64 + 0.5)) != 0.0 {
+                        assert!((-r..=r).contains(&j), "{k:?}: centre {j} at s = {s}");
+                        widest = widest.max(j.abs());
+                    }
+                    if k.phi(s - j as f64) != 0.0 {
+                        assert!((-r..=r + 1).contains(&j), "{k:?}: node {j} at s = {s}");
+                    }
+                }
+            }
+            assert_eq!(widest, r, "{k:?}: reach is not tight");
         }
     }
 }

@@ -334,7 +334,7 @@ impl Interpolation {
         let n_points = body.n_points();
         let offs = face_offsets(grid);
         // Cells on each side of a point's cell that its stencil can reach.
-        let w = kernel.support().ceil() as isize;
+        let w = kernel.reach() as isize;
         // Kernel scale per point and axis, checking uniformity around the point.
         let mut scales = vec![[0.0f64; 3]; n_points];
         for (l, x) in body.points.iter().enumerate() {
@@ -962,10 +962,11 @@ impl IbSystem {
 }
 
 /// The smallest uniform box `(lo, hi)` that holds `plate` and the delta support of its
-/// points at spacing `h`: the plate's bounding box grown by `(ceil(support) + 1) h`.
+/// points at spacing `h`: the plate's bounding box grown by `(reach + 1) h` (2 h for
+/// [`Kernel::Roma3`], 3 h for [`Kernel::Peskin4`]), whatever the cells' alignment.
 pub fn required_uniform_box(plate: &PlateParams, kernel: Kernel, h: f64) -> ([f64; 3], [f64; 3]) {
     let (lo, hi) = plate.bounding_box();
-    let m = (kernel.support().ceil() + 1.0) * h;
+    let m = (kernel.reach() as f64 + 1.0) * h;
     (lo.map(|v| v - m), hi.map(|v| v + m))
 }
 

@@ -8,7 +8,8 @@ use spanbo_core::body::{Body, PlateParams};
 use spanbo_core::delta::Kernel;
 use spanbo_core::grid::{lin, Axis, AxisParams, Grid};
 use spanbo_core::ib::{
-    face_offsets, IbError, IbKey, IbParams, IbSystem, Interpolation, StreamOperator,
+    face_offsets, required_uniform_box, IbError, IbKey, IbParams, IbSystem, Interpolation,
+    StreamOperator,
 };
 
 /// Deterministic pseudo-random numbers in [-1, 1).
@@ -591,4 +592,44 @@ fn operator_on_a_face_subset_gives_the_same_factor() {
         IbSystem::build(&grid, &body, Kernel::Peskin4, &short),
         Err(IbError::DimensionMismatch { .. })
     ));
+}
+
+#[test]
+fn required_uniform_box_holds_every_stencil() {
+    let h = 0.1;
+    for kernel in kernels() {
+        for alpha in [0.0, 10.0, 25.0, 30.0, 45.0] {
+            for plate in [
+                PlateParams::with_alpha_deg(alpha),
+                PlateParams::with_alpha_deg(alpha).centred(),
+            ] {
+                let (lo, hi) = required_uniform_box(&plate, kernel, h);
+                let axis = |d: usize, shrink_lo: f64| {
+                    Axis::stretched(&AxisParams {
+                        lo: lo[d] - 2.0,
+                        hi: hi[d] + 2.0,
+                        box_lo: lo[d] + shrink_lo,
+                        box_hi: hi[d],
+                        h,
+                        ratio: 1.3,
+                        max_width: 0.5,
+                    })
+                };
+                let grid = Grid::new([axis(0, 0.0), axis(1, 0.0), axis(2, 0.0)]);
+                let body = Body::flat_plate(&plate, h).unwrap();
+                let e = Interpolation::new(&grid, &body, kernel);
+                assert!(e.is_ok(), "{kernel:?} alpha {alpha}: {:?}", e.err());
+                // Half a cell short of the reach below the lowest points: rejected.
+                let short = (kernel.reach() as f64 + 0.5) * h;
+                let grid = Grid::new([axis(0, 0.0), axis(1, short), axis(2, 0.0)]);
+                assert!(
+                    matches!(
+                        Interpolation::new(&grid, &body, kernel),
+                        Err(IbError::SupportOutsideUniformBox { axis: 1, .. })
+                    ),
+                    "{kernel:?} alpha {alpha}: a box short in y was accepted"
+                );
+            }
+        }
+    }
 }
