@@ -1101,6 +1101,19 @@ pub struct ImmersedBoundaryParams {
     pub build: IbParams,
     /// Memory for the batched `K` solves' workspace, in bytes.
     pub solve_bytes: usize,
+    /// How the per-stage correction `K^-1 C^T H f` is solved.
+    pub correction_solve: CorrectionSolve,
+}
+
+/// How [`ImmersedBoundary`] solves its per-stage correction `K^-1 R^T b` (`b` on the box
+/// edges, the result on all interior edges). Both are exact; they differ in speed only.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum CorrectionSolve {
+    /// Scatter `b` into a full interior-edge vector and use [`FdmSolver::solve`].
+    #[default]
+    Full,
+    /// [`FdmSolver::solve_from_box`] on the box layout.
+    FromBox,
 }
 
 impl Default for ImmersedBoundaryParams {
@@ -1109,6 +1122,7 @@ impl Default for ImmersedBoundaryParams {
             kernel: Kernel::default(),
             build: IbParams::default(),
             solve_bytes: 256 << 20,
+            correction_solve: CorrectionSolve::default(),
         }
     }
 }
@@ -1139,6 +1153,11 @@ pub struct ImmersedBoundary {
     f_step: Vec<f64>,
     record: Arc<Mutex<ForceRecord>>,
     last_slip: f64,
+    correction_solve: CorrectionSolve,
+    /// Interior-edge index of every box edge, and a full right-hand side that is zero
+    /// outside the box (for [`CorrectionSolve::Full`]).
+    box_to_interior: Vec<usize>,
+    full_rhs: Vec<f64>,
 }
 
 impl ImmersedBoundary {
@@ -1160,7 +1179,8 @@ impl ImmersedBoundary {
             let sys = IbSystem::build_with(&ops.grid, body, params.kernel, &op, &params.build)?;
             systems.push((coef, sys));
         }
-        Self::from_systems(ops, body, params.kernel, systems)
+        Ok(Self::from_systems(ops, body, params.kernel, systems)?
+            .with_correction_solve(params.correction_solve))
     }
 
     /// Assembles the forcing from already factorised systems (for example rebuilt from a
@@ -1195,7 +1215,30 @@ impl ImmersedBoundary {
             faces.blocks[c].index(g)
         })?;
         let n = interp.n_dof();
+        let mut box_to_interior = Vec::with_capacity(edges.len);
+        for (c, b) in edges.blocks.iter().enumerate() {
+            for k in 0..b.shape[2] {
+                for j in 0..b.shape[1] {
+                    for i in 0..b.shape[0] {
+                        let g = [b.origin[0] + i, b.origin[1] + j, b.origin[2] + k];
+                        let gi =
+                            ops.edges.blocks[c]
+                                .index(g)
+                                .ok_or(IbError::DimensionMismatch {
+                                    what: "a box edge outside the interior edges",
+                                    expected: ops.edges.len,
+                                    got: b.offset,
+                                })?;
+                        box_to_interior.push(gi);
+                    }
+                }
+            }
+        }
+        let correction_solve = CorrectionSolve::default();
         Ok(ImmersedBoundary {
+            correction_solve,
+            box_to_interior,
+            full_rhs: vec![0.0; ops.edges.len],
             interp,
             systems,
             cell_box,
@@ -1209,6 +1252,12 @@ impl ImmersedBoundary {
             record: Arc::new(Mutex::new(ForceRecord::default())),
             last_slip: 0.0,
         })
+    }
+
+    /// Chooses how the per-stage correction is solved.
+    pub fn with_correction_solve(mut self, c: CorrectionSolve) -> Self {
+        self.correction_solve = c;
+        self
     }
 
     /// The cache keys of the systems [`ImmersedBoundary::build`] would make, one per
@@ -1270,8 +1319,19 @@ impl ForcingSystem for ImmersedBoundary {
         self.interp.spread(&self.f, &mut self.box_q);
         c.ops
             .curl_t_blocks(&self.faces, &self.box_q, &self.edges, &mut self.box_s);
-        c.fdm
-            .solve_from_box(c.coef, &self.edges, &self.box_s, c.scratch, c.work)?;
+        match self.correction_solve {
+            CorrectionSolve::FromBox => {
+                c.fdm
+                    .solve_from_box(c.coef, &self.edges, &self.box_s, c.scratch, c.work)?;
+            }
+            CorrectionSolve::Full => {
+                // Entries outside the box stay zero from construction.
+                for (&gi, &v) in self.box_to_interior.iter().zip(&self.box_s) {
+                    self.full_rhs[gi] = v;
+                }
+                c.fdm.solve(c.coef, &self.full_rhs, c.scratch, c.work)?;
+            }
+        }
         c.s.par_iter_mut()
             .zip(c.scratch.par_iter())
             .for_each(|(a, b)| *a += b);

@@ -7,8 +7,8 @@ use spanbo_core::fdm::{FdmParams, FdmSolver, FdmWorkspace, KCoef};
 use spanbo_core::forces::{coefficients, Reference};
 use spanbo_core::grid::{Axis, AxisParams, Grid};
 use spanbo_core::ib::{
-    operator_fingerprint, required_uniform_box, FdmBoxOperator, IbError, IbParams, IbSystem,
-    ImmersedBoundary, ImmersedBoundaryParams, Interpolation, StreamOperator,
+    operator_fingerprint, required_uniform_box, CorrectionSolve, FdmBoxOperator, IbError, IbParams,
+    IbSystem, ImmersedBoundary, ImmersedBoundaryParams, Interpolation, StreamOperator,
 };
 use spanbo_core::operators::Operators;
 use spanbo_core::params::{cfl_dt, FluidParams, FreeStream};
@@ -124,7 +124,12 @@ fn max_slip(sim: &Simulation, interp: &Interpolation) -> f64 {
     u.iter().fold(0.0, |m, v| m.max(v.abs()))
 }
 
-fn plate_run(scheme: SchemeKind, kernel: Kernel, steps: u64) -> (Vec<[f64; 3]>, f64, f64) {
+fn plate_run(
+    scheme: SchemeKind,
+    kernel: Kernel,
+    correction_solve: CorrectionSolve,
+    steps: u64,
+) -> (Vec<[f64; 3]>, f64, f64) {
     let h = 0.125;
     let plate = PlateParams::default();
     let grid = plate_grid(&plate, kernel, h, 2.0);
@@ -148,6 +153,7 @@ fn plate_run(scheme: SchemeKind, kernel: Kernel, steps: u64) -> (Vec<[f64; 3]>, 
         &body,
         &ImmersedBoundaryParams {
             kernel,
+            correction_solve,
             ..Default::default()
         },
     )
@@ -171,11 +177,14 @@ fn plate_run(scheme: SchemeKind, kernel: Kernel, steps: u64) -> (Vec<[f64; 3]>, 
 
 #[test]
 fn plate_run_holds_no_slip_and_zero_divergence() {
-    for (scheme, kernel) in [
-        (SchemeKind::Ab2Cn, Kernel::Roma3),
-        (SchemeKind::Rk3Cn, Kernel::Peskin4),
+    let mut last = Vec::new();
+    for (scheme, kernel, solve) in [
+        (SchemeKind::Ab2Cn, Kernel::Roma3, CorrectionSolve::Full),
+        (SchemeKind::Ab2Cn, Kernel::Roma3, CorrectionSolve::FromBox),
+        (SchemeKind::Rk3Cn, Kernel::Peskin4, CorrectionSolve::Full),
     ] {
-        let (force, slip, div) = plate_run(scheme, kernel, 4);
+        let (force, slip, div) = plate_run(scheme, kernel, solve, 4);
+        last.push(force[force.len() - 1]);
         println!("{scheme:?} {kernel:?}: max slip {slip:e}, max divergence {div:e}");
         assert!(slip < 1e-10, "{scheme:?}: slip {slip:e}");
         assert!(div < 1e-10, "{scheme:?}: divergence {div:e}");
@@ -195,6 +204,17 @@ fn plate_run_holds_no_slip_and_zero_divergence() {
             assert!(f.iter().all(|v| v.is_finite()));
         }
     }
+    // The two ways of solving the correction agree to round-off over the run.
+    let d = (0..3)
+        .map(|k| (last[0][k] - last[1][k]).abs())
+        .fold(0.0, f64::max);
+    println!("Full vs FromBox correction: force difference {d:e} after 4 steps");
+    assert!(
+        d < 1e-9 * last[0][0].abs(),
+        "{:?} vs {:?}",
+        last[0],
+        last[1]
+    );
 }
 
 #[test]
@@ -366,6 +386,11 @@ fn build_time_on_the_study_domain() {
         sim.step().unwrap();
     });
     let cfl = sim.last_cfl();
+    // The same developed flow without the forcing.
+    drop(sim.take_forcing());
+    let fluid_step_developed = min_time(5, &mut || {
+        sim.step().unwrap();
+    });
     // The solves of a step: the fluid's full K^-1, and the IB's K^-1 from the box.
     let fdm = sim.fdm();
     let coef = sim.stage_coefs()[0];
@@ -384,7 +409,8 @@ fn build_time_on_the_study_domain() {
     println!(
         "h = {h}: cells {:?} = {}, IB box {:?}..{:?}, points {}, dof {n}, batch {}, fluid setup {setup_s:.2} s, \
          IB assemble {:.2} s, factor {:.2} s, total {total:.2} s, solve_forces {:.4} s, cond >= {:.3e}; \
-         step without IB {fluid_step:.3} s, with IB {ib_step:.3} s (CFL {cfl:.3} at step 12; minima over 10 steps); \
+         step without IB {fluid_step:.3} s, with IB {ib_step:.3} s (CFL {cfl:.3} at step 12; minima over 10 steps), \
+         without IB on that flow {fluid_step_developed:.3} s; \
          full K^-1 {full_solve:.4} s, K^-1 from the box {box_solve:.4} s; {spectrum}",
         grid.cells(),
         grid.num_cells(),
