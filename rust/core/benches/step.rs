@@ -1,5 +1,5 @@
 //! Times one time step of the fluid at the standard grid (h = 0.04 box around the
-//! plate, far field [-4, 6] x [-5, 5] x [-5, 5], about 0.67 M cells), with and without
+//! plate, far field [-4, 6] x [-5, 5] x [-5, 5], about 0.68 M cells), with and without
 //! the second `K^-1` solve the immersed boundary adds (a right-hand side on the body
 //! box, solution everywhere), and reports the kernels' times and the peak memory.
 //!
@@ -60,8 +60,9 @@ fn main() {
     let mut sim = Simulation::new(&grid, params).unwrap();
     let setup = t0.elapsed().as_secs_f64();
     let fdm = sim.fdm();
-    // The body box of a plate at 25 deg (chord 1, span 2, centred) with the delta support.
-    let bx = CellBox::covering(&grid, [-0.55, -0.3, -1.1], [0.55, 0.3, 1.1], 0).unwrap();
+    // The body box of the plate at 25 deg (leading edge at the origin, chord 1, span 2)
+    // with three cells of delta support.
+    let bx = CellBox::covering(&grid, [-0.12, -0.55, -1.12], [1.03, 0.12, 1.12], 0).unwrap();
     let bl = Layout::box_edges(&bx);
     let rhs_box: Vec<f64> = (0..bl.len)
         .map(|i| ((i * 7919) % 1000) as f64 * 1e-6)
@@ -69,26 +70,31 @@ fn main() {
     let mut corr = vec![0.0; sim.ops.edges.len];
     let mut work = FdmWorkspace::new(&fdm, 1);
     let coef = KCoef::implicit_stage(params.dt, params.nu, 0.5);
-    // Warm-up.
+    // Warm-up, then mean and minimum (robust to other work on the machine) per call.
     sim.advance(2).unwrap();
-    let t1 = Instant::now();
-    for _ in 0..steps {
+    let time = |n: usize, f: &mut dyn FnMut()| {
+        let mut v: Vec<f64> = (0..n)
+            .map(|_| {
+                let t = Instant::now();
+                f();
+                t.elapsed().as_secs_f64()
+            })
+            .collect();
+        v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+        (v.iter().sum::<f64>() / n as f64, v[0])
+    };
+    let fluid = time(steps, &mut || {
         sim.step().unwrap();
-    }
-    let fluid = t1.elapsed().as_secs_f64() / steps as f64;
-    let t2 = Instant::now();
-    for _ in 0..steps {
+    });
+    let from_box = time(steps, &mut || {
         fdm.solve_from_box(coef, &bl, &rhs_box, &mut corr, &mut work)
             .unwrap();
-    }
-    let from_box = t2.elapsed().as_secs_f64() / steps as f64;
+    });
     let rhs = vec![1e-3; sim.ops.edges.len];
-    let t3 = Instant::now();
     let mut flops = 0.0;
-    for _ in 0..steps {
+    let full = time(steps, &mut || {
         flops = fdm.solve(coef, &rhs, &mut corr, &mut work).unwrap().flops;
-    }
-    let full = t3.elapsed().as_secs_f64() / steps as f64;
+    });
     // Batched box-restricted solves, the building block of the force system
     // Q = E C K^-1 C^T H (one column per Lagrangian force component).
     let m = 16;
@@ -113,15 +119,23 @@ fn main() {
     );
     println!("setup (1-D eigendecompositions, work arrays): {setup:.3} s");
     println!(
-        "full K^-1 solve: {full:.4} s ({:.1} GFlop/s)",
-        flops / full / 1e9
+        "full K^-1 solve: mean {:.4} s, min {:.4} s ({:.1} GFlop/s at the min)",
+        full.0,
+        full.1,
+        flops / full.1 / 1e9
     );
-    println!("K^-1 from box rhs: {from_box:.4} s");
-    println!("fluid step (rhs + K^-1): {fluid:.4} s");
     println!(
-        "step incl. IB correction solve: {:.4} s/step ({:.3} s per M cell-steps)",
-        fluid + from_box,
-        (fluid + from_box) / (cells as f64 / 1e6)
+        "K^-1 from box rhs: mean {:.4} s, min {:.4} s",
+        from_box.0, from_box.1
+    );
+    println!(
+        "fluid step (rhs + K^-1): mean {:.4} s, min {:.4} s",
+        fluid.0, fluid.1
+    );
+    let (mean, min) = (fluid.0 + from_box.0, fluid.1 + from_box.1);
+    println!(
+        "step incl. the IB correction solve: mean {mean:.4} s/step, min {min:.4} s/step ({:.3} s per M cell-steps at the mean)",
+        mean / (cells as f64 / 1e6)
     );
     println!(
         "box-restricted batched K^-1 ({m} rhs, box {} edges): {:.2} ms per rhs, ~{:.1} s for 3 x 26 x 51 columns",

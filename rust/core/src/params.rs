@@ -204,8 +204,7 @@ impl Resolution {
 }
 
 /// The computational domain: far-field bounds, the uniform box around the plate and
-/// the stretching outside it (axes x streamwise, y normal, z span; plate centred at
-/// the origin, chord 1, span 2).
+/// the stretching outside it (axes x streamwise, y normal, z span).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DomainParams {
     pub far_lo: [f64; 3],
@@ -221,18 +220,20 @@ pub struct DomainParams {
 
 impl DomainParams {
     /// The far field of the published AR = 2 runs, about `[-4, 6] x [-5, 5] x [-5, 5]`,
-    /// a uniform box `[-0.6, 1.0] x [-0.36, 0.36] x [-1.16, 1.16]` (holds the plate at
-    /// up to 30 deg with its delta support, and the near wake), growth 1.1 outside.
-    /// At `Standard` this is 90 x 70 x 106 = 0.67 M cells.
+    /// and a uniform box `[-0.3, 1.3] x [-0.76, 0.28] x [-1.28, 1.28]`: it holds the
+    /// study's plate (leading edge at the origin, chord 1 along `(cos a, -sin a, 0)`,
+    /// span 2 centred on z = 0) at angles up to 30 deg with three cells of delta
+    /// support margin at every preset resolution, and the near wake. Growth 1.12
+    /// outside the box. At `Standard` this is 86 x 73 x 108 = 0.68 M cells.
     pub fn preset(res: Resolution) -> DomainParams {
         let h = res.h();
         DomainParams {
             far_lo: [-4.0, -5.0, -5.0],
             far_hi: [6.0, 5.0, 5.0],
-            box_lo: [-0.6, -0.36, -1.16],
-            box_hi: [1.0, 0.36, 1.16],
+            box_lo: [-0.3, -0.76, -1.28],
+            box_hi: [1.3, 0.28, 1.28],
             h,
-            ratio: 1.1,
+            ratio: 1.12,
             max_width: 0.5,
         }
     }

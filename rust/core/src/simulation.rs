@@ -10,16 +10,30 @@
 //! the pressure gradient, and the uniform frame acceleration with it, because
 //! `C^T D^T = 0`):
 //!
-//! `K s' = C^T [ *2 (C s / dt - nu alpha C w) + *2 (gamma N + zeta N_prev) ]`,
+//! `K s' = C^T [ *2 (C s / dt - nu alpha C w) + *2 A (gamma N + zeta N_prev) ]`,
 //! `K = *1 Delta_1 (1/dt + nu beta Delta_1)` (the Crank-Nicolson stream-function
 //! operator with the Coulomb gauge term), `w = *1^-1 C^T *2 C s`, and
-//! `N = -(omega x u) - lambda(x) (u - u_inf) + f` the explicit terms. `u_inf` drops
-//! out of the linear terms exactly (`C^T *2 q_inf = 0` on interior edges).
+//! `N = -(omega x u) - lambda(x) (u - u_inf) + f` the explicit terms (velocities per
+//! time on faces; `A` the face areas turns them into fluxes). `u_inf` drops out of
+//! the linear terms exactly (`C^T *2 q_inf = 0` on interior edges, and `D q_inf = 0`).
 //!
-//! [`Simulation::step`] runs, per stage: (a) [`Simulation::build_rhs`], (b)
+//! [`Simulation::step`] runs, per stage: (a) the right-hand side (`build_rhs`), (b)
 //! `s* = K^-1 rhs`, (c) the [`ForcingSystem`] correction if one is attached (the
-//! immersed boundary: `f` from `Q f = E u* - U_b`, `s = s* - K^-1 C^T H f`), (d) the
-//! update of time and history.
+//! immersed boundary: the force `f` from `Q f = U_b - E u*`, `Q = E C K^-1 C^T H`, then
+//! `s = s* + K^-1 C^T H f`), (d) the update of time and history.
+//!
+//! # Interface for an implicit forcing (the immersed boundary)
+//! * `K^-1`: [`FdmSolver::solve`] (all interior edges), [`FdmSolver::solve_from_box`]
+//!   (right-hand side on the box edges of a [`crate::operators::CellBox`], solution
+//!   everywhere), [`FdmSolver::solve_box_batch`] (many right-hand sides, box to box);
+//!   the stage's operator is [`Correction::coef`], all of a run's operators
+//!   [`Simulation::stage_coefs`].
+//! * `C`, `C^T`: [`Operators::curl`], [`Operators::curl_t`] (full arrays) and
+//!   [`Operators::curl_blocks`], [`Operators::curl_t_blocks`] with
+//!   [`crate::operators::Layout::box_edges`] / [`crate::operators::Layout::box_faces`].
+//! * Layouts: interior edges `ops.edges` (components 0, 1, 2 one after the other,
+//!   each x-fastest of shape `grid.interior_edge_shape(c)`), faces `ops.faces`
+//!   (likewise, shapes `grid.face_shape(c)`).
 
 #![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
 
@@ -59,8 +73,9 @@ pub struct Correction<'a> {
 
 /// An implicit forcing that corrects the intermediate stream function of every
 /// stage (the immersed boundary). Post-condition of `correct`: `s` is the stage's
-/// final stream function; it must only add elements of the range of `K^-1 C^T`
-/// so that the divergence stays zero.
+/// final stream function. Whatever it adds, `D C s = 0` keeps the velocity
+/// divergence-free; adding only elements of the range of `K^-1 C^T` also keeps `s`
+/// in the Coulomb gauge.
 pub trait ForcingSystem: Send {
     fn correct(&mut self, c: Correction<'_>) -> Result<(), SolverError>;
 }
