@@ -181,6 +181,27 @@ pub fn cfl_dt(grid: &Grid, u_max: f64, cfl: f64) -> f64 {
     cfl * hmin / u_max
 }
 
+/// One time step for a whole design space (so that the immersed-boundary matrix,
+/// which depends on `dt`, is shared by every evaluation on a grid):
+/// `dt = cfl * h_min / (overspeed * max |u_inf|)` with `max |u_inf| =
+/// sqrt(U^2 + (2 A_max k_max)^2)` and `overspeed` the largest local speed over the
+/// free-stream speed expected near the body (about 1.5 for a plate at these angles).
+pub fn design_space_dt(
+    grid: &Grid,
+    speed: f64,
+    a_max: f64,
+    k_max: f64,
+    overspeed: f64,
+    cfl: f64,
+) -> f64 {
+    let fs = FreeStream {
+        speed,
+        amplitude: a_max,
+        k: k_max,
+    };
+    cfl_dt(grid, overspeed * fs.max_speed(), cfl)
+}
+
 /// Resolution presets of the plate runs.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Resolution {
@@ -265,6 +286,18 @@ impl DomainParams {
         Ok(())
     }
 
+    /// The outflow fringe: rising over the chord before the last half chord of the
+    /// domain (`[x_max - 1.5, x_max - 0.5]`), rate 2 (the wake is relaxed by `e^-2`
+    /// per unit time; stable for `dt <= 0.25`).
+    pub fn default_fringe(&self) -> FringeParams {
+        let x = self.far_hi[0];
+        FringeParams {
+            start: x - 1.5,
+            full: x - 0.5,
+            strength: 2.0,
+        }
+    }
+
     /// The stretched grid.
     pub fn grid(&self) -> Result<Grid, SolverError> {
         self.validate()?;
@@ -280,5 +313,73 @@ impl DomainParams {
             })
         });
         Ok(Grid::new(axes))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn free_stream_follows_the_plate_frame() {
+        let fs = FreeStream {
+            speed: 1.0,
+            amplitude: 1.0,
+            k: 0.49,
+        };
+        let w = 2.0 * 1.0 * 0.49;
+        assert_eq!(fs.velocity(0.0), [1.0, 0.0, -w]);
+        let t = std::f64::consts::PI / (2.0 * 0.49) / 2.0; // quarter period: cos = 0
+        assert!(fs.velocity(t)[2].abs() < 1e-15);
+        assert!((fs.max_speed() - (1.0f64 + w * w).sqrt()).abs() < 1e-15);
+    }
+
+    #[test]
+    fn fringe_rate_rises_smoothly() {
+        let f = FringeParams {
+            start: 1.0,
+            full: 2.0,
+            strength: 3.0,
+        };
+        assert_eq!(f.rate(0.5), 0.0);
+        assert_eq!(f.rate(2.5), 3.0);
+        assert!((f.rate(1.5) - 1.5).abs() < 1e-12);
+        let mut last = 0.0;
+        for i in 0..=100 {
+            let r = f.rate(1.0 + i as f64 / 100.0);
+            assert!(r >= last);
+            last = r;
+        }
+    }
+
+    #[test]
+    fn presets_build_the_documented_grids() {
+        let dom = DomainParams::preset(Resolution::Standard);
+        let g = dom.grid().unwrap();
+        assert_eq!(g.cells(), [86, 73, 108]);
+        for d in 0..3 {
+            let a = &g.axes[d];
+            assert!(a.nodes[0] <= dom.far_lo[d] && *a.nodes.last().unwrap() >= dom.far_hi[d]);
+            let i0 = a
+                .nodes
+                .iter()
+                .position(|&x| (x - dom.box_lo[d]).abs() < 1e-12)
+                .unwrap();
+            let mut i = i0;
+            while a.nodes[i + 1] <= dom.box_hi[d] + 1e-12 {
+                assert!((a.width(i) - 0.04).abs() < 1e-12);
+                i += 1;
+            }
+        }
+        let p = FluidParams {
+            dt: 0.01,
+            fringe: Some(dom.default_fringe()),
+            ..Default::default()
+        };
+        p.validate().unwrap();
+        // A = k = 1 with U = 1, overspeed 1.5, CFL 0.5: dt = 0.5 h / (1.5 sqrt 5).
+        let dt = design_space_dt(&g, 1.0, 1.0, 1.0, 1.5, 0.5);
+        assert!((dt - 0.5 * 0.04 / (1.5 * 5f64.sqrt())).abs() < 1e-12);
+        assert!(DomainParams { ratio: 0.9, ..dom }.grid().is_err());
     }
 }
