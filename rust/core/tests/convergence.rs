@@ -513,3 +513,13 @@ fn diagnostics_match_the_taylor_green_field() {
     println!("cell velocity error {err:.2e}, vorticity error {werr:.2e}");
     assert!(err < 0.02 && werr < 0.05);
 }
+
+#[test]
+fn simulation_can_move_between_threads() {
+    fn assert_send<T: Send>() {}
+    assert_send::<Simulation>();
+    assert_send::<spanbo_core::fdm::FdmSolver>();
+    fn assert_sync<T: Sync>() {}
+    assert_sync::<spanbo_core::fdm::FdmSolver>();
+    assert_sync::<spanbo_core::operators::Operators>();
+}
