@@ -424,3 +424,105 @@ fn build_time_on_the_study_domain() {
         info.cond_lower_bound
     );
 }
+
+/// A physical check of the force magnitude (run by hand):
+/// `SPANBO_T_END=6 cargo test --release --test ib_fluid re100 -- --ignored --nocapture`.
+/// The stationary AR = 2 plate at Re = 100 and 30 deg; the published immersed-boundary
+/// values at h = 0.04, means over t in [15, 20], are C_L = 0.706, C_D = 0.739.
+#[test]
+#[ignore]
+fn re100_plate_forces_at_quick() {
+    use spanbo_core::forces::{summarize, Averaging, Motion};
+    use spanbo_core::params::{DomainParams, FringeParams, Resolution};
+    use std::time::Instant;
+    let t_end: f64 = std::env::var("SPANBO_T_END")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(6.0);
+    let h: f64 = std::env::var("SPANBO_IB_H")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(0.08);
+    let plate = PlateParams::with_alpha_deg(30.0);
+    let kernel = Kernel::Roma3;
+    let mut dom = DomainParams::preset(Resolution::Quick);
+    dom.h = h;
+    let (lo, hi) = required_uniform_box(&plate, kernel, h);
+    for d in 0..3 {
+        dom.box_lo[d] = dom.box_lo[d].min(lo[d]);
+        dom.box_hi[d] = dom.box_hi[d].max(hi[d]);
+    }
+    let grid = dom.grid().unwrap();
+    let body = Body::flat_plate(&plate, h).unwrap();
+    let dt = cfl_dt(&grid, 3.0, 0.5);
+    let params = FluidParams {
+        nu: 1.0 / 100.0,
+        dt,
+        free_stream: FreeStream {
+            speed: 1.0,
+            amplitude: 0.0,
+            k: 0.0,
+        },
+        fringe: Some(FringeParams {
+            start: 4.0,
+            full: 5.5,
+            strength: (0.5 / dt).min(5.0),
+        }),
+        ..Default::default()
+    };
+    let mut sim = Simulation::new(&grid, params).unwrap();
+    let t = Instant::now();
+    let ib = ImmersedBoundary::build(
+        &sim.ops,
+        &sim.fdm(),
+        &sim.stage_coefs(),
+        &body,
+        &ImmersedBoundaryParams {
+            kernel,
+            ..Default::default()
+        },
+    )
+    .unwrap();
+    let build = t.elapsed().as_secs_f64();
+    let record = ib.record();
+    sim.set_forcing(Box::new(ib));
+    let steps = (t_end / dt).round() as u64;
+    let t = Instant::now();
+    sim.advance(steps).unwrap();
+    let run = t.elapsed().as_secs_f64();
+    let r = record.lock().unwrap();
+    let [cd, cl, cs] = r.coefficients(&Reference::default());
+    let avg = Averaging {
+        t_skip: t_end - 1.0,
+        n_periods: None,
+        fixed_window: 1.0,
+    };
+    let s = summarize(
+        &r.t,
+        &cd,
+        &cl,
+        &cs,
+        &Motion {
+            amplitude: 0.0,
+            k: 0.0,
+        },
+        &avg,
+    )
+    .unwrap();
+    for i in (0..r.len()).step_by((r.len() / 12).max(1)) {
+        println!(
+            "t = {:.2}: C_D = {:.4}, C_L = {:.4}, C_S = {:.2e}",
+            r.t[i], cd[i], cl[i], cs[i]
+        );
+    }
+    println!(
+        "h = {h}, dt = {dt:.4}, {steps} steps, {} cells: means over [{:.1}, {:.1}]: C_D = {:.4}, C_L = {:.4}, C_S = {:.2e}; \
+         build {build:.1} s, run {run:.1} s",
+        grid.num_cells(),
+        s.t0,
+        s.t1,
+        s.cd,
+        s.cl,
+        s.cs
+    );
+}
