@@ -492,10 +492,11 @@ fn re100_plate_forces_at_quick() {
     let run = t.elapsed().as_secs_f64();
     let r = record.lock().unwrap();
     let [cd, cl, cs] = r.coefficients(&Reference::default());
+    let t_skip = (t_end - 5.0).max(0.5 * t_end);
     let avg = Averaging {
-        t_skip: t_end - 1.0,
+        t_skip,
         n_periods: None,
-        fixed_window: 1.0,
+        fixed_window: 0.0,
     };
     let s = summarize(
         &r.t,
