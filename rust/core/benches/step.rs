@@ -83,6 +83,25 @@ fn main() {
         v.sort_by(|a, b| a.partial_cmp(b).unwrap());
         (v.iter().sum::<f64>() / n as f64, v[0])
     };
+    let rest = time(steps, &mut || {
+        sim.step().unwrap();
+    });
+    // A wake-like state: a Gaussian vortex tube behind the body box, so that the
+    // fields span many orders of magnitude (as in a plate run) rather than being zero.
+    let mut s0 = vec![0.0; sim.ops.edges.len];
+    let b = sim.ops.edges.blocks[2];
+    for k in 0..b.shape[2] {
+        for j in 0..b.shape[1] {
+            for i in 0..b.shape[0] {
+                let g = [i + b.origin[0], j + b.origin[1], k + b.origin[2]];
+                let p = grid.edge_pos(2, g);
+                let r2 = (p[0] - 1.5).powi(2) + p[1].powi(2);
+                s0[b.index(g).unwrap()] = 0.05 * (-r2 / 0.1).exp() * grid.axes[2].width(g[2]);
+            }
+        }
+    }
+    sim.set_state(&s0, 0.0).unwrap();
+    sim.advance(2).unwrap();
     let fluid = time(steps, &mut || {
         sim.step().unwrap();
     });
@@ -129,7 +148,11 @@ fn main() {
         from_box.0, from_box.1
     );
     println!(
-        "fluid step (rhs + K^-1): mean {:.4} s, min {:.4} s",
+        "fluid step (rhs + K^-1), fluid at rest: mean {:.4} s, min {:.4} s",
+        rest.0, rest.1
+    );
+    println!(
+        "fluid step (rhs + K^-1), with a wake: mean {:.4} s, min {:.4} s",
         fluid.0, fluid.1
     );
     let (mean, min) = (fluid.0 + from_box.0, fluid.1 + from_box.1);
