@@ -33,7 +33,7 @@ from .loop import Optimizer, Proposal
 from .objectives import ANALYTIC, Command, Evaluation, Objective
 
 
-def make_objective(cfg: Config) -> Objective:
+def make_objective(cfg: Config, out: Path | None = None) -> Objective:
     o = cfg.objective
     if o.kind in ANALYTIC:
         return ANALYTIC[o.kind]()
@@ -51,7 +51,8 @@ def make_objective(cfg: Config) -> Objective:
     if o.kind == "plate":
         from .objectives.plate import Plate
 
-        return Plate.from_config(o)
+        cache = str(Path(out).resolve() / "ib-cache") if out is not None else None
+        return Plate.from_config(o, cfg.bounds.tolist(), cache)
     raise ConfigError(f"objective.kind: unknown objective {o.kind!r}")
 
 
@@ -190,7 +191,7 @@ class Campaign:
         self.members = [m.name for m in self.opt.members]
         self.cols = columns(cfg.names, self.members)
         self.history = History(self.out.history, self.cols) if self.out else None
-        self.objective = make_objective(cfg)
+        self.objective = make_objective(cfg, self.out.path if self.out else None)
         self.rows: list[dict] = []
         self._started: dict[int, str] = {}
 
@@ -309,6 +310,7 @@ class Campaign:
                 dynamic_ncols=True,
                 file=sys.stderr,
                 leave=False,
+                disable=None,  # no bar when stderr is not a terminal
             )
         in_flight: dict = {}
         # proposals that were in flight when a previous run stopped are run again

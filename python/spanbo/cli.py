@@ -5,6 +5,7 @@ from __future__ import annotations
 import functools
 import json
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -177,6 +178,218 @@ def report(run_dir, as_json):
     click.echo(text)
     if as_json:
         click.echo(json.dumps(_jsonable(summary)))
+
+
+def _spec_or_exit(**kw):
+    from .solver import PlateSpec
+
+    return PlateSpec(**kw)
+
+
+def _solver_progress(quiet: bool, total_hint: int | None = None):
+    """A tqdm bar over time steps (stderr), or nothing."""
+    if quiet:
+        return None, None
+    from tqdm import tqdm
+
+    bar = tqdm(
+        total=total_hint,
+        unit="step",
+        file=sys.stderr,
+        dynamic_ncols=True,
+        leave=False,
+        disable=None,
+    )
+
+    def update(done, total, info):
+        if bar.total != total:
+            bar.total = total
+        bar.update(done - bar.n)
+        bar.set_postfix(t=f"{info['time']:.2f}", cfl=f"{info['cfl']:.2f}")
+
+    return bar, update
+
+
+@main.command()
+@click.option("--A", "amplitude", type=float, required=True, help="Spanwise amplitude A (chords).")
+@click.option("--k", "k", type=float, required=True, help="Reduced frequency k.")
+@click.option(
+    "--resolution",
+    type=click.Choice(["quick", "standard", "fine"]),
+    default="quick",
+    show_default=True,
+    help="h = 0.08, 0.04, 0.02 around the plate.",
+)
+@click.option("--aoa", type=float, default=25.0, show_default=True, help="Angle of attack (deg).")
+@click.option("--re", type=float, default=300.0, show_default=True, help="Reynolds number.")
+@click.option(
+    "--t-end", type=float, default=None, help="End time (default: transient + whole periods)."
+)
+@click.option("--out", type=click.Path(file_okay=False), help="Write forces.csv and run.json here.")
+@click.option(
+    "--snapshot",
+    is_flag=True,
+    help="With --out: also flow.vtk (Q, vorticity, velocity on the uniform box) for ParaView.",
+)
+@click.option(
+    "--cache-dir",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="Force-system cache (default: ~/.cache/spanbo/ib).",
+)
+@click.option("--quiet", is_flag=True, help="No progress bar.")
+@click.option("--json", "as_json", is_flag=True, help="Last stdout line: the result as JSON.")
+@guarded
+def evaluate(amplitude, k, resolution, aoa, re, t_end, out, snapshot, cache_dir, quiet, as_json):
+    """One flow simulation of the plate: forces and power factor."""
+    from ._solver import SolverError
+    from .solver import default_cache_dir, run_plate, write_outputs, write_snapshot
+
+    if out:
+        outp = Path(out)
+        if outp.exists() and any(outp.iterdir()):
+            raise BadInput(f"--out: {outp} is not empty")
+    spec = _spec_or_exit(
+        A=amplitude,
+        k=k,
+        resolution=resolution,
+        aoa=aoa,
+        re=re,
+        t_end=t_end,
+        design_a_max=max(1.0, amplitude),
+        design_k_max=max(1.0, k),
+    )
+    bar, update = _solver_progress(quiet)
+    try:
+        res, sim = run_plate(spec, cache_dir or default_cache_dir(), update)
+    except ValueError as e:
+        raise BadInput(str(e)) from None
+    except SolverError as e:
+        click.echo(f"error: solver stopped: {e}", err=True)
+        sys.exit(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    if out:
+        write_outputs(Path(out), spec, res)
+        if snapshot:
+            write_snapshot(Path(out) / "flow.vtk", sim)
+    pf = (
+        "undefined (" + str(res.summary.get("pf_undefined")) + ")"
+        if res.pf is None
+        else f"{res.pf:.4f}"
+    )
+    change = res.summary["period_change"]["max"]
+    click.echo(
+        f"A = {amplitude:g}, k = {k:g}, {resolution} (h = {res.setup['h']:g}, "
+        f"{res.cells} cells, {res.points} points), Re = {re:g}, {aoa:g} deg"
+    )
+    click.echo(
+        f"C_D = {res.cd:.4f}  C_L = {res.cl:.4f}  mean C_S = {res.cs:.4f}  "
+        f"power = {res.power:.4f}  PF = {pf}"
+    )
+    click.echo(
+        f"means over t in [{res.summary['t0']:.2f}, {res.summary['t1']:.2f}] "
+        f"({res.summary['n_periods']} periods); period-to-period change: "
+        + ("n/a" if change is None else f"{100 * change:.2f}%")
+    )
+    click.echo(
+        f"{res.steps} steps, dt = {res.dt:.5f}, wall {res.wall_s:.1f} s "
+        f"(setup {res.setup_s:.1f} s{', force system from cache' if res.from_cache else ''})"
+    )
+    if as_json:
+        click.echo(json.dumps(_jsonable(res.scalars())))
+
+
+@main.command()
+@click.option(
+    "--resolution",
+    type=click.Choice(["quick", "standard", "fine"]),
+    default="standard",
+    show_default=True,
+)
+@click.option("--steps", type=click.IntRange(min=1), default=20, show_default=True)
+@click.option("--A", "amplitude", type=float, default=1.0, show_default=True)
+@click.option("--k", "k", type=float, default=0.49, show_default=True)
+@click.option(
+    "--cache-dir",
+    type=click.Path(file_okay=False),
+    default=None,
+    help="Force-system cache (default: none: the setup is timed in full).",
+)
+@click.option("--json", "as_json", is_flag=True, help="Last stdout line: the figures as JSON.")
+@guarded
+def bench(resolution, steps, amplitude, k, cache_dir, as_json):
+    """Time N steps of the plate after setup: seconds per step, per million cell-steps,
+    cells, setup time and peak memory."""
+    import time
+
+    from ._solver import PlateSimulation
+    from .solver import FactorCache, PlateSpec, peak_rss_mb
+
+    spec = PlateSpec(A=amplitude, k=k, resolution=resolution, t_end=1e6)
+    t0 = time.time()
+    cache = FactorCache(cache_dir)
+    factors = cache.load(PlateSimulation.keys(**spec.kwargs())) if cache_dir else []
+    sim = PlateSimulation(**spec.run_kwargs(), factors=factors or None)
+    setup_s = time.time() - t0
+    cache.save(sim.factors())
+    sim.advance(3)  # start-up step and warm caches
+    t1 = time.perf_counter()
+    sim.advance(steps)
+    per = (time.perf_counter() - t1) / steps
+    info = sim.setup_info()
+    cells = int(info["n_cells"])
+    rayon = os.environ.get("RAYON_NUM_THREADS", "all cores")
+    d = {
+        "resolution": resolution,
+        "cells": cells,
+        "points": int(info["points"]),
+        "s_per_step": per,
+        "s_per_mcell_step": per / (cells / 1e6),
+        "setup_s": setup_s,
+        "from_cache": bool(info["from_cache"]),
+        "peak_rss_mb": peak_rss_mb(),
+        "steps": steps,
+        "threads": rayon,
+    }
+    click.echo(
+        f"{resolution}: {cells} cells {tuple(info['cells'])}, {info['points']} points, "
+        f"dt = {info['dt']:.5f}"
+    )
+    click.echo(f"setup {setup_s:.2f} s{' (force system from cache)' if d['from_cache'] else ''}")
+    click.echo(
+        f"{per:.4f} s per step ({d['s_per_mcell_step']:.4f} s per million cell-steps) over "
+        f"{steps} steps, threads: {rayon}"
+    )
+    click.echo(f"peak memory {d['peak_rss_mb']:.0f} MB")
+    if as_json:
+        click.echo(json.dumps(d))
+
+
+@main.command()
+@click.argument("case", type=click.Choice(["plate-re100"]))
+@click.option(
+    "--resolution",
+    type=click.Choice(["quick", "standard", "fine"]),
+    default="standard",
+    show_default=True,
+)
+@click.option("--aoa", type=float, multiple=True, help="Angles of attack (default: 25 and 30).")
+@click.option("--t-end", type=float, default=20.0, show_default=True)
+@click.option("--out", type=click.Path(file_okay=False), help="Write each run's forces here.")
+@click.option("--json", "as_json", is_flag=True, help="Last stdout line: the table as JSON.")
+@guarded
+def validate(case, resolution, aoa, t_end, out, as_json):
+    """The stationary AR = 2 plate at Re = 100 against the published data: C_L and C_D
+    averaged over the last 5 time units (t in [15, 20] by default)."""
+    from .validation import run_re100
+
+    rows = run_re100(
+        resolution, list(aoa) or [25.0, 30.0], t_end, out, echo=lambda s: click.echo(s)
+    )
+    if as_json:
+        click.echo(json.dumps(rows))
 
 
 if __name__ == "__main__":  # pragma: no cover

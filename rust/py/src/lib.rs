@@ -1,8 +1,329 @@
 //! The only file that knows Python: converts types and releases the GIL.
+//!
+//! `PlateSimulation` wraps [`spanbo_core::case::PlateRun`]: Python advances it in
+//! chunks (the GIL is released while a chunk runs, so Ctrl-C is answered between
+//! chunks), reads force histories as numpy arrays and the period summary as a dict,
+//! and keeps the factorised force systems in its own on-disk cache. No file I/O here.
+
+use numpy::{PyArray1, PyReadonlyArray1};
+use pyo3::create_exception;
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+use std::sync::Mutex;
+
+use spanbo_core::case::{CaseError, Factor, PlateCase, PlateRun};
+use spanbo_core::forces::PowerFactor;
+use spanbo_core::params::Resolution;
+
+create_exception!(
+    _solver,
+    SolverError,
+    PyRuntimeError,
+    "The flow solver stopped: non-finite fields, CFL exceeded, or a failed factorisation."
+);
+
+fn to_py(e: CaseError) -> PyErr {
+    match e {
+        CaseError::BadCase { .. } => PyValueError::new_err(e.to_string()),
+        other => SolverError::new_err(other.to_string()),
+    }
+}
+
+fn resolution(name: &str) -> PyResult<Resolution> {
+    match name {
+        "quick" => Ok(Resolution::Quick),
+        "standard" => Ok(Resolution::Standard),
+        "fine" => Ok(Resolution::Fine),
+        _ => Err(PyValueError::new_err(format!(
+            "resolution = {name:?}: must be quick, standard or fine"
+        ))),
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn make_case(
+    a: f64,
+    k: f64,
+    resolution_name: &str,
+    aoa: f64,
+    re: f64,
+    h: Option<f64>,
+    design_a_max: f64,
+    design_k_max: f64,
+    t_skip: f64,
+    periods: usize,
+    window: f64,
+    t_end: Option<f64>,
+) -> PyResult<PlateCase> {
+    let mut c = PlateCase::new(a, k, resolution(resolution_name)?);
+    c.alpha_deg = aoa;
+    c.re = re;
+    if let Some(h) = h {
+        c.domain.h = h;
+    }
+    c.design_amplitude_max = design_a_max.max(a);
+    c.design_k_max = design_k_max.max(k);
+    c.t_skip = t_skip;
+    c.periods = periods;
+    c.window = window;
+    c.t_end = t_end;
+    c.validate().map_err(to_py)?;
+    Ok(c)
+}
+
+/// One plate run (see `spanbo_core::case`).
+#[pyclass(module = "spanbo._solver")]
+struct PlateSimulation {
+    run: Mutex<PlateRun>,
+}
+
+impl PlateSimulation {
+    fn lock(&self) -> std::sync::MutexGuard<'_, PlateRun> {
+        self.run.lock().unwrap_or_else(|e| e.into_inner())
+    }
+}
+
+#[pymethods]
+impl PlateSimulation {
+    /// Sets up the run: grid, operators and the factorised force systems (taken from
+    /// `factors`, a list of `(key, array)` from an earlier run's `factors()`, when one
+    /// matches; built otherwise). Raises ValueError for a case the solver cannot run.
+    #[new]
+    #[pyo3(signature = (a, k, resolution = "quick", aoa = 25.0, re = 300.0, h = None,
+        design_a_max = 1.0, design_k_max = 1.0, t_skip = 10.0, periods = 0, window = 30.0,
+        t_end = None, factors = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        py: Python<'_>,
+        a: f64,
+        k: f64,
+        resolution: &str,
+        aoa: f64,
+        re: f64,
+        h: Option<f64>,
+        design_a_max: f64,
+        design_k_max: f64,
+        t_skip: f64,
+        periods: usize,
+        window: f64,
+        t_end: Option<f64>,
+        factors: Option<Vec<(String, PyReadonlyArray1<'_, f64>)>>,
+    ) -> PyResult<Self> {
+        let case = make_case(
+            a,
+            k,
+            resolution,
+            aoa,
+            re,
+            h,
+            design_a_max,
+            design_k_max,
+            t_skip,
+            periods,
+            window,
+            t_end,
+        )?;
+        let cached: Vec<Factor> = factors
+            .unwrap_or_default()
+            .into_iter()
+            .map(|(key, arr)| Ok((key, arr.as_slice()?.to_vec())))
+            .collect::<PyResult<_>>()?;
+        let run = py.detach(|| PlateRun::new(case, &cached)).map_err(to_py)?;
+        Ok(PlateSimulation {
+            run: Mutex::new(run),
+        })
+    }
+
+    /// Keys (hex) of the force systems a case needs, for looking up a cache.
+    #[staticmethod]
+    #[pyo3(signature = (a, k, resolution = "quick", aoa = 25.0, re = 300.0, h = None,
+        design_a_max = 1.0, design_k_max = 1.0))]
+    #[allow(clippy::too_many_arguments)]
+    fn keys(
+        py: Python<'_>,
+        a: f64,
+        k: f64,
+        resolution: &str,
+        aoa: f64,
+        re: f64,
+        h: Option<f64>,
+        design_a_max: f64,
+        design_k_max: f64,
+    ) -> PyResult<Vec<String>> {
+        let case = make_case(
+            a,
+            k,
+            resolution,
+            aoa,
+            re,
+            h,
+            design_a_max,
+            design_k_max,
+            10.0,
+            0,
+            30.0,
+            None,
+        )?;
+        let keys = py.detach(|| PlateRun::keys(&case)).map_err(to_py)?;
+        Ok(keys.iter().map(|k| k.to_hex()).collect())
+    }
+
+    /// Advances by at most `n` steps with the GIL released. Returns the time reached and
+    /// the CFL number of the last step; raises SolverError on a blow-up.
+    fn advance<'py>(&mut self, py: Python<'py>, n: u64) -> PyResult<Bound<'py, PyDict>> {
+        let cell = &self.run;
+        let info = py
+            .detach(|| cell.lock().unwrap_or_else(|e| e.into_inner()).advance(n))
+            .map_err(to_py)?;
+        let d = PyDict::new(py);
+        d.set_item("time", info.time)?;
+        d.set_item("cfl", info.cfl)?;
+        Ok(d)
+    }
+
+    #[getter]
+    fn steps(&self) -> u64 {
+        self.lock().steps()
+    }
+    #[getter]
+    fn remaining(&self) -> u64 {
+        self.lock().remaining()
+    }
+    #[getter]
+    fn total_steps(&self) -> u64 {
+        self.lock().setup.total_steps
+    }
+    #[getter]
+    fn time(&self) -> f64 {
+        self.lock().sim.time()
+    }
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.lock().setup.dt
+    }
+
+    /// Setup facts: cells, dt, points, t_end, total_steps, setup seconds, from_cache.
+    fn setup_info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let s = self.lock().setup;
+        let d = PyDict::new(py);
+        d.set_item("cells", s.cells.to_vec())?;
+        d.set_item("n_cells", s.cells.iter().product::<usize>())?;
+        d.set_item("dt", s.dt)?;
+        d.set_item("points", s.points)?;
+        d.set_item("t_end", s.t_end)?;
+        d.set_item("total_steps", s.total_steps)?;
+        d.set_item("fluid_setup_s", s.fluid_setup_s)?;
+        d.set_item("ib_setup_s", s.ib_setup_s)?;
+        d.set_item("from_cache", s.from_cache)?;
+        d.set_item("h", self.lock().case.domain.h)?;
+        d.set_item("t_skip", self.lock().case.t_skip)?;
+        d.set_item("periods", self.lock().case.periods())?;
+        Ok(d)
+    }
+
+    /// Force histories: `t`, `cd`, `cl`, `cs` as numpy arrays.
+    fn history<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let (t, [cd, cl, cs]) = self.lock().history();
+        let d = PyDict::new(py);
+        d.set_item("t", PyArray1::from_vec(py, t))?;
+        d.set_item("cd", PyArray1::from_vec(py, cd))?;
+        d.set_item("cl", PyArray1::from_vec(py, cl))?;
+        d.set_item("cs", PyArray1::from_vec(py, cs))?;
+        Ok(d)
+    }
+
+    /// Period means over the averaging window: `cd, cl, cs, power, pf` (None when
+    /// undefined, with `pf_undefined` saying why), `t0, t1, period, n_periods`, the
+    /// per-period means and the period-to-period change.
+    fn summary<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let s = self.lock().summary().map_err(to_py)?;
+        let d = PyDict::new(py);
+        d.set_item("cd", s.cd)?;
+        d.set_item("cl", s.cl)?;
+        d.set_item("cs", s.cs)?;
+        d.set_item("power", s.power)?;
+        d.set_item("pf", s.pf.value())?;
+        let why = match s.pf {
+            PowerFactor::Value(_) => None,
+            PowerFactor::NegativeLift { cl } => Some(format!("negative mean lift {cl:.4}")),
+            PowerFactor::NonPositiveDenominator { denominator } => {
+                Some(format!("mean drag + power = {denominator:.4} <= 0"))
+            }
+        };
+        d.set_item("pf_undefined", why)?;
+        d.set_item("t0", s.t0)?;
+        d.set_item("t1", s.t1)?;
+        d.set_item("period", s.period)?;
+        d.set_item("n_periods", s.n_periods)?;
+        let periods = PyList::empty(py);
+        for w in &s.periods {
+            let p = PyDict::new(py);
+            p.set_item("t0", w.t0)?;
+            p.set_item("t1", w.t1)?;
+            p.set_item("cd", w.cd)?;
+            p.set_item("cl", w.cl)?;
+            p.set_item("cs", w.cs)?;
+            p.set_item("power", w.power)?;
+            p.set_item("pf", w.pf().value())?;
+            periods.append(p)?;
+        }
+        d.set_item("windows", periods)?;
+        let c = PyDict::new(py);
+        c.set_item("cd", s.change.cd)?;
+        c.set_item("cl", s.change.cl)?;
+        c.set_item("denominator", s.change.denominator)?;
+        c.set_item("pf", s.change.pf)?;
+        c.set_item("max", s.change.max())?;
+        d.set_item("period_change", c)?;
+        Ok(d)
+    }
+
+    /// The factorised force systems: a list of `(key, array)` for an on-disk cache.
+    fn factors<'py>(&self, py: Python<'py>) -> PyResult<Vec<(String, Bound<'py, PyArray1<f64>>)>> {
+        Ok(self
+            .lock()
+            .factors()
+            .iter()
+            .map(|(k, v)| (k.clone(), PyArray1::from_slice(py, v)))
+            .collect())
+    }
+
+    /// `max |D u|` over the cells: zero to round-off.
+    fn max_divergence(&self) -> f64 {
+        self.lock().sim.max_divergence()
+    }
+
+    /// Node coordinates of the three axes.
+    fn axes<'py>(&self, py: Python<'py>) -> Vec<Bound<'py, PyArray1<f64>>> {
+        self.lock()
+            .grid
+            .axes
+            .iter()
+            .map(|a| PyArray1::from_slice(py, &a.nodes))
+            .collect()
+    }
+
+    /// Cell-centred velocity, flat `(3, nz, ny, nx)` in C order (x fastest).
+    fn cell_velocity<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        let n = 3 * self.lock().grid.num_cells();
+        let mut out = vec![0.0; n];
+        let cell = &self.run;
+        py.detach(|| {
+            cell.lock()
+                .unwrap_or_else(|e| e.into_inner())
+                .sim
+                .cell_velocity(&mut out)
+        })
+        .map_err(|e| SolverError::new_err(e.to_string()))?;
+        Ok(PyArray1::from_vec(py, out))
+    }
+}
 
 #[pymodule]
 fn _solver(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", spanbo_core::VERSION)?;
+    m.add("SolverError", m.py().get_type::<SolverError>())?;
+    m.add_class::<PlateSimulation>()?;
     Ok(())
 }

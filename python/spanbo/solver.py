@@ -1,0 +1,254 @@
+"""The flow solver from Python: one plate run, its force-system cache, its outputs.
+
+`run_plate(spec)` sets up `spanbo._solver.PlateSimulation`, takes its factorised
+immersed-boundary force systems from an on-disk cache when one matches the
+(grid, body, time step) key (and stores them there otherwise), advances it in chunks
+of about half a second with the GIL released (so Ctrl-C is answered between chunks
+and a progress callback sees every chunk), and returns the period-averaged
+coefficients, the power term and the power factor.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+RESOLUTIONS = ("quick", "standard", "fine")
+
+
+def default_cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "spanbo" / "ib"
+
+
+@dataclass(frozen=True)
+class PlateSpec:
+    """One plate run. ``design_a_max`` and ``design_k_max`` bound the design space the
+    time step is chosen for (every run of a campaign shares one dt, hence one cached
+    force system). ``t_end`` None: the transient ``t_skip`` plus the averaging window
+    (two periods when they fit in ``window``, else one, else the fixed ``window``)."""
+
+    A: float
+    k: float
+    resolution: str = "quick"
+    aoa: float = 25.0
+    re: float = 300.0
+    h: float | None = None
+    design_a_max: float = 1.0
+    design_k_max: float = 1.0
+    t_skip: float = 10.0
+    periods: int = 0
+    window: float = 30.0
+    t_end: float | None = None
+
+    def kwargs(self) -> dict:
+        return {
+            "a": self.A,
+            "k": self.k,
+            "resolution": self.resolution,
+            "aoa": self.aoa,
+            "re": self.re,
+            "h": self.h,
+            "design_a_max": self.design_a_max,
+            "design_k_max": self.design_k_max,
+        }
+
+    def run_kwargs(self) -> dict:
+        return {
+            **self.kwargs(),
+            "t_skip": self.t_skip,
+            "periods": self.periods,
+            "window": self.window,
+            "t_end": self.t_end,
+        }
+
+
+class FactorCache:
+    """Factorised force systems on disk, one ``<key>.npy`` per system. Writes are
+    atomic (temporary file + rename), so concurrent workers may share a directory."""
+
+    def __init__(self, path: str | Path | None):
+        self.path = Path(path) if path else None
+
+    def load(self, keys: list[str]) -> list[tuple[str, np.ndarray]]:
+        out = []
+        if self.path is None:
+            return out
+        for k in keys:
+            f = self.path / f"{k}.npy"
+            if f.exists():
+                try:
+                    out.append((k, np.load(f, allow_pickle=False)))
+                except (OSError, ValueError):
+                    pass  # a damaged entry is rebuilt and overwritten
+        return out
+
+    def save(self, factors) -> None:
+        if self.path is None:
+            return
+        self.path.mkdir(parents=True, exist_ok=True)
+        for k, arr in factors:
+            f = self.path / f"{k}.npy"
+            if f.exists():
+                continue
+            tmp = self.path / f".{k}.{os.getpid()}.tmp.npy"
+            np.save(tmp, np.asarray(arr))
+            os.replace(tmp, f)
+
+
+@dataclass
+class PlateResult:
+    cd: float
+    cl: float
+    cs: float
+    power: float
+    pf: float | None
+    steps: int
+    dt: float
+    wall_s: float
+    setup_s: float
+    from_cache: bool
+    cells: int
+    points: int
+    t_end: float
+    summary: dict = field(default_factory=dict)
+    history: dict = field(default_factory=dict, repr=False)
+    setup: dict = field(default_factory=dict)
+
+    def scalars(self) -> dict:
+        d = {k: v for k, v in asdict(self).items() if k not in ("summary", "history", "setup")}
+        d["period_change"] = self.summary.get("period_change", {}).get("max")
+        d["pf_undefined"] = self.summary.get("pf_undefined")
+        return d
+
+
+def run_plate(
+    spec: PlateSpec, cache_dir: str | Path | None = None, progress=None, chunk_seconds: float = 0.5
+) -> tuple[PlateResult, object]:
+    """Runs one plate simulation to its end time. ``progress(steps_done, total, info)``
+    is called after every chunk. Returns the result and the simulation handle (for
+    snapshots). Raises ValueError for a case the solver does not accept and
+    ``spanbo._solver.SolverError`` when the run blows up."""
+    from ._solver import PlateSimulation
+
+    t0 = time.time()
+    cache = FactorCache(cache_dir)
+    factors = cache.load(PlateSimulation.keys(**spec.kwargs())) if cache.path else []
+    sim = PlateSimulation(**spec.run_kwargs(), factors=factors or None)
+    setup = dict(sim.setup_info())
+    if not setup["from_cache"]:
+        cache.save(sim.factors())
+    setup_s = time.time() - t0
+    chunk = 2
+    total = sim.total_steps
+    while sim.remaining > 0:
+        c0 = time.time()
+        info = sim.advance(chunk)
+        spent = time.time() - c0
+        if progress is not None:
+            progress(sim.steps, total, info)
+        chunk = int(max(1, min(500, chunk * chunk_seconds / max(spent, 1e-3))))
+    s = dict(sim.summary())
+    hist = {k: np.asarray(v) for k, v in sim.history().items()}
+    res = PlateResult(
+        cd=s["cd"],
+        cl=s["cl"],
+        cs=s["cs"],
+        power=s["power"],
+        pf=s["pf"],
+        steps=int(sim.steps),
+        dt=float(sim.dt),
+        wall_s=time.time() - t0,
+        setup_s=setup_s,
+        from_cache=bool(setup["from_cache"]),
+        cells=int(setup["n_cells"]),
+        points=int(setup["points"]),
+        t_end=float(setup["t_end"]),
+        summary=s,
+        history=hist,
+        setup=setup,
+    )
+    return res, sim
+
+
+def write_outputs(out: Path, spec: PlateSpec, res: PlateResult, extra: dict | None = None) -> None:
+    """forces.csv (t, C_D, C_L, C_S) and run.json (the case, setup, summary) in ``out``."""
+    out.mkdir(parents=True, exist_ok=True)
+    h = res.history
+    np.savetxt(
+        out / "forces.csv",
+        np.column_stack([h["t"], h["cd"], h["cl"], h["cs"]]),
+        delimiter=",",
+        header="t,cd,cl,cs",
+        comments="",
+        fmt="%.10g",
+    )
+    from .campaign import versions
+
+    meta = {
+        "case": asdict(spec),
+        "result": res.scalars(),
+        "summary": res.summary,
+        "setup": res.setup,
+        "versions": versions(),
+        **(extra or {}),
+    }
+    (out / "run.json").write_text(json.dumps(meta, indent=1, default=float))
+
+
+def write_snapshot(path: Path, sim) -> Path:
+    """The flow on the uniform box around the plate as a VTK structured-points file
+    (ParaView opens it): velocity, vorticity and the Q criterion
+    Q = (|Omega|^2 - |S|^2) / 2, from central differences of the cell-centred velocity."""
+    xs = [np.asarray(a) for a in sim.axes()]
+    n = [len(a) - 1 for a in xs]
+    u = np.asarray(sim.cell_velocity()).reshape(3, n[2], n[1], n[0])
+    h = float(sim.setup_info()["h"])
+    sl = []
+    centres = []
+    for d in range(3):
+        w = np.diff(xs[d])
+        uni = np.flatnonzero(np.abs(w - h) < 1e-9 * h)
+        sl.append(slice(uni.min(), uni.max() + 1))
+        centres.append(0.5 * (xs[d][:-1] + xs[d][1:]))
+    ub = u[:, sl[2], sl[1], sl[0]]
+    grads = np.empty((3, 3) + ub.shape[1:])
+    for i in range(3):
+        gz, gy, gx = np.gradient(ub[i], h)
+        grads[i] = [gx, gy, gz]
+    sym = 0.5 * (grads + grads.transpose(1, 0, 2, 3, 4))
+    anti = 0.5 * (grads - grads.transpose(1, 0, 2, 3, 4))
+    qcrit = 0.5 * (np.sum(anti**2, axis=(0, 1)) - np.sum(sym**2, axis=(0, 1)))
+    vort = np.stack(
+        [grads[2, 1] - grads[1, 2], grads[0, 2] - grads[2, 0], grads[1, 0] - grads[0, 1]]
+    )
+    nz, ny, nx = qcrit.shape
+    origin = [centres[0][sl[0]][0], centres[1][sl[1]][0], centres[2][sl[2]][0]]
+    path = Path(path)
+    with open(path, "wb") as f:
+        hdr = (
+            f"# vtk DataFile Version 3.0\nspanbo flow snapshot t = {sim.time:.4f}\nBINARY\n"
+            f"DATASET STRUCTURED_POINTS\nDIMENSIONS {nx} {ny} {nz}\n"
+            f"ORIGIN {origin[0]} {origin[1]} {origin[2]}\nSPACING {h} {h} {h}\n"
+            f"POINT_DATA {nx * ny * nz}\n"
+        )
+        f.write(hdr.encode())
+        f.write(b"SCALARS Q float 1\nLOOKUP_TABLE default\n")
+        f.write(qcrit.astype(">f4").tobytes())
+        f.write(b"\nVECTORS vorticity float\n")
+        f.write(np.moveaxis(vort, 0, -1).astype(">f4").tobytes())
+        f.write(b"\nVECTORS velocity float\n")
+        f.write(np.moveaxis(ub, 0, -1).astype(">f4").tobytes())
+        f.write(b"\n")
+    return path
+
+
+def peak_rss_mb() -> float:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

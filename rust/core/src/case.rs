@@ -1,0 +1,447 @@
+//! One evaluation of the study's objective: the AR = 2 plate oscillating along its span.
+//!
+//! A [`PlateCase`] is the whole description of a run (motion, flow, resolution, time
+//! step rule, averaging rule); [`PlateRun`] assembles it (grid from the resolution
+//! preset, body, time step, fringe, immersed boundary, stepper), advances it in chunks
+//! and reduces the force history to the period means and the power factor.
+//!
+//! The time step is chosen from the largest far-field speed of the whole design space
+//! (`design_amplitude_max`, `design_k_max`), not of the case alone, so that every
+//! evaluation of a campaign shares one `dt` and hence one factorised force system.
+
+use std::fmt;
+use std::sync::{Arc, Mutex};
+
+use crate::body::{Body, BodyError, PlateParams};
+use crate::delta::Kernel;
+use crate::error::SolverError;
+use crate::forces::{summarize, Averaging, ForceError, ForceRecord, ForceSummary, Motion, Reference};
+use crate::grid::Grid;
+use crate::ib::{
+    operator_fingerprint, required_uniform_box, IbError, IbKey, IbSystem, ImmersedBoundary,
+    ImmersedBoundaryParams,
+};
+use crate::params::{design_space_dt, DomainParams, FluidParams, FreeStream, Resolution};
+use crate::scheme::SchemeKind;
+use crate::simulation::{Simulation, StepInfo};
+
+/// The coarsest uniform spacing the plate accepts: ten cells per chord.
+pub const H_MAX: f64 = 0.1;
+
+/// A plate run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlateCase {
+    /// Spanwise amplitude `A` (chords) and reduced frequency `k`: `z_c = A sin 2kt`.
+    pub amplitude: f64,
+    pub k: f64,
+    /// Angle of attack (degrees) and Reynolds number `U c / nu`.
+    pub alpha_deg: f64,
+    pub re: f64,
+    /// Grid: the resolution preset's domain (its uniform box enlarged, if needed, to hold
+    /// the plate and its delta support).
+    pub domain: DomainParams,
+    pub kernel: Kernel,
+    pub scheme: SchemeKind,
+    /// The design space the time step must cover (largest `A` and `k`).
+    pub design_amplitude_max: f64,
+    pub design_k_max: f64,
+    /// CFL target of the time step, and the factor by which the flow near the plate may
+    /// exceed the far-field speed.
+    pub cfl: f64,
+    pub overspeed: f64,
+    /// A step whose CFL number exceeds this stops the run.
+    pub cfl_max: f64,
+    /// Start-up transient skipped before averaging.
+    pub t_skip: f64,
+    /// Whole periods averaged over; 0 = the rule of [`PlateCase::periods`].
+    pub periods: usize,
+    /// Averaging window for a stationary plate (`A = 0` or `k = 0`), and for periods
+    /// longer than it (then the window is not a whole period).
+    pub window: f64,
+    /// End time; `None` = `t_skip` plus the averaging window.
+    pub t_end: Option<f64>,
+}
+
+impl PlateCase {
+    /// The study's case (Re = 300, 25 deg) at a resolution preset.
+    pub fn new(amplitude: f64, k: f64, resolution: Resolution) -> PlateCase {
+        PlateCase {
+            amplitude,
+            k,
+            alpha_deg: 25.0,
+            re: 300.0,
+            domain: DomainParams::preset(resolution),
+            kernel: Kernel::default(),
+            scheme: SchemeKind::Ab2Cn,
+            design_amplitude_max: 1.0,
+            design_k_max: 1.0,
+            cfl: 0.5,
+            overspeed: 1.5,
+            cfl_max: 1.0,
+            t_skip: 10.0,
+            periods: 0,
+            window: 30.0,
+            t_end: None,
+        }
+    }
+
+    /// The motion.
+    pub fn motion(&self) -> Motion {
+        Motion { amplitude: self.amplitude, k: self.k }
+    }
+
+    /// Rejects what the solver cannot run.
+    pub fn validate(&self) -> Result<(), CaseError> {
+        let bad = |name: &'static str, value: f64, rule: &'static str| {
+            Err(CaseError::BadCase { name, value, rule })
+        };
+        if !(self.amplitude >= 0.0 && self.amplitude <= self.design_amplitude_max) {
+            return bad("A", self.amplitude, "must be in [0, design_amplitude_max]");
+        }
+        if !(self.k >= 0.0 && self.k <= self.design_k_max) {
+            return bad("k", self.k, "must be in [0, design_k_max]");
+        }
+        if !(self.design_amplitude_max.is_finite() && self.design_amplitude_max <= 4.0) {
+            return bad("design_amplitude_max", self.design_amplitude_max, "must be <= 4 chords");
+        }
+        if !(self.design_k_max.is_finite() && self.design_k_max <= 4.0) {
+            return bad("design_k_max", self.design_k_max, "must be <= 4");
+        }
+        if !(self.alpha_deg >= 0.0 && self.alpha_deg <= 45.0) {
+            return bad("aoa", self.alpha_deg, "must be in [0, 45] degrees");
+        }
+        if !(self.re > 0.0 && self.re <= 5000.0) {
+            return bad("re", self.re, "must be in (0, 5000]");
+        }
+        if !(self.domain.h > 0.0 && self.domain.h <= H_MAX) {
+            return bad("h", self.domain.h, "too coarse for the body: at most 0.1 (ten cells per chord)");
+        }
+        if !(self.cfl > 0.0 && self.cfl <= self.cfl_max) {
+            return bad("cfl", self.cfl, "must be in (0, cfl_max]");
+        }
+        if !(self.overspeed >= 1.0) {
+            return bad("overspeed", self.overspeed, "must be >= 1");
+        }
+        if !(self.t_skip >= 0.0 && self.window > 0.0) {
+            return bad("t_skip", self.t_skip, "t_skip >= 0 and window > 0 needed");
+        }
+        if let Some(t) = self.t_end {
+            if !(t > self.t_skip) {
+                return bad("t_end", t, "must exceed t_skip");
+            }
+        }
+        Ok(())
+    }
+
+    /// Number of whole periods averaged over: as configured, else two when two fit in
+    /// the window (so the period-to-period change is reported), else one; zero when the
+    /// plate is stationary or a period is longer than the window.
+    pub fn periods(&self) -> usize {
+        match self.motion().period() {
+            None => 0,
+            Some(t) if t > self.window => 0,
+            Some(t) => {
+                if self.periods > 0 {
+                    self.periods
+                } else if 2.0 * t <= self.window {
+                    2
+                } else {
+                    1
+                }
+            }
+        }
+    }
+
+    /// The averaging rule for [`summarize`].
+    pub fn averaging(&self) -> Averaging {
+        let n = self.periods();
+        Averaging {
+            t_skip: self.t_skip,
+            n_periods: if n > 0 { Some(n) } else { None },
+            fixed_window: if n > 0 { 0.0 } else { self.window },
+        }
+    }
+
+    /// The end time: the transient and the averaging window.
+    pub fn t_end(&self) -> f64 {
+        if let Some(t) = self.t_end {
+            return t;
+        }
+        let n = self.periods();
+        let window = match self.motion().period() {
+            Some(t) if n > 0 => n as f64 * t,
+            _ => self.window,
+        };
+        self.t_skip + window
+    }
+
+    /// The plate.
+    pub fn plate(&self) -> PlateParams {
+        PlateParams::with_alpha_deg(self.alpha_deg)
+    }
+
+    /// The grid: the domain with its uniform box grown to hold the plate and its
+    /// delta-function support.
+    pub fn grid(&self) -> Result<Grid, CaseError> {
+        let mut dom = self.domain;
+        let (lo, hi) = required_uniform_box(&self.plate(), self.kernel, dom.h);
+        for d in 0..3 {
+            dom.box_lo[d] = dom.box_lo[d].min(lo[d]);
+            dom.box_hi[d] = dom.box_hi[d].max(hi[d]);
+        }
+        Ok(dom.grid()?)
+    }
+
+    /// The time step over the whole design space.
+    pub fn dt(&self, grid: &Grid) -> f64 {
+        design_space_dt(
+            grid,
+            1.0,
+            self.design_amplitude_max,
+            self.design_k_max,
+            self.overspeed,
+            self.cfl,
+        )
+    }
+
+    /// Parameters of the stepper on `grid`.
+    pub fn fluid_params(&self, grid: &Grid) -> FluidParams {
+        let dt = self.dt(grid);
+        let mut fringe = self.domain.default_fringe();
+        fringe.strength = fringe.strength.min(0.5 / dt);
+        FluidParams {
+            nu: 1.0 / self.re,
+            dt,
+            free_stream: FreeStream { speed: 1.0, amplitude: self.amplitude, k: self.k },
+            fringe: Some(fringe),
+            scheme: self.scheme,
+            cfl_max: self.cfl_max,
+            check_finite: true,
+        }
+    }
+}
+
+/// Why a plate run could not be set up or went wrong.
+#[derive(Debug)]
+pub enum CaseError {
+    BadCase { name: &'static str, value: f64, rule: &'static str },
+    Solver(SolverError),
+    Ib(IbError),
+    Body(BodyError),
+    Forces(ForceError),
+    /// A cached force-system factor does not fit this run.
+    Cache(String),
+}
+
+impl fmt::Display for CaseError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            CaseError::BadCase { name, value, rule } => write!(f, "{name} = {value}: {rule}"),
+            CaseError::Solver(e) => write!(f, "{e}"),
+            CaseError::Ib(e) => write!(f, "immersed boundary: {e}"),
+            CaseError::Body(e) => write!(f, "body: {e}"),
+            CaseError::Forces(e) => write!(f, "forces: {e}"),
+            CaseError::Cache(s) => write!(f, "cached factor: {s}"),
+        }
+    }
+}
+
+impl std::error::Error for CaseError {}
+
+impl From<SolverError> for CaseError {
+    fn from(e: SolverError) -> Self {
+        CaseError::Solver(e)
+    }
+}
+impl From<IbError> for CaseError {
+    fn from(e: IbError) -> Self {
+        CaseError::Ib(e)
+    }
+}
+impl From<BodyError> for CaseError {
+    fn from(e: BodyError) -> Self {
+        CaseError::Body(e)
+    }
+}
+impl From<ForceError> for CaseError {
+    fn from(e: ForceError) -> Self {
+        CaseError::Forces(e)
+    }
+}
+
+/// What setting up a run cost and produced.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct SetupInfo {
+    pub cells: [usize; 3],
+    pub dt: f64,
+    pub points: usize,
+    pub t_end: f64,
+    pub total_steps: u64,
+    /// Seconds spent building the fluid operators and the force systems.
+    pub fluid_setup_s: f64,
+    pub ib_setup_s: f64,
+    /// True when every force system came from the given factors.
+    pub from_cache: bool,
+}
+
+/// A plate run in progress.
+pub struct PlateRun {
+    pub case: PlateCase,
+    pub grid: Grid,
+    pub body: Body,
+    pub sim: Simulation,
+    record: Arc<Mutex<ForceRecord>>,
+    systems: Vec<(String, Vec<f64>)>,
+    pub setup: SetupInfo,
+}
+
+/// A cached force-system factor: its key (hex) and flat data.
+pub type Factor = (String, Vec<f64>);
+
+impl PlateRun {
+    /// Sets up a run. `cached` holds factors of earlier runs (matched by key; others are
+    /// ignored); the force systems not found there are built and factorised.
+    pub fn new(case: PlateCase, cached: &[Factor]) -> Result<PlateRun, CaseError> {
+        case.validate()?;
+        let t0 = std::time::Instant::now();
+        let grid = case.grid()?;
+        let params = case.fluid_params(&grid);
+        let body = Body::flat_plate(&case.plate(), case.domain.h)?;
+        let mut sim = Simulation::new(&grid, params)?;
+        let fluid_setup_s = t0.elapsed().as_secs_f64();
+        let t1 = std::time::Instant::now();
+        let coefs = sim.stage_coefs();
+        let keys = ImmersedBoundary::keys(&grid, &body, case.kernel, &coefs);
+        let mut found = Vec::with_capacity(coefs.len());
+        for (coef, key) in coefs.iter().zip(&keys) {
+            let hex = key.to_hex();
+            if let Some((_, data)) = cached.iter().find(|(k, _)| *k == hex) {
+                let fp = operator_fingerprint(&grid, *coef);
+                let sys = IbSystem::from_factor(&grid, &body, case.kernel, fp, key, data)
+                    .map_err(|e| CaseError::Cache(e.to_string()))?;
+                found.push((*coef, sys));
+            }
+        }
+        let from_cache = found.len() == coefs.len();
+        let ib = if from_cache {
+            ImmersedBoundary::from_systems(&sim.ops, &body, case.kernel, found)?
+        } else {
+            let p = ImmersedBoundaryParams { kernel: case.kernel, ..Default::default() };
+            ImmersedBoundary::build(&sim.ops, &sim.fdm(), &coefs, &body, &p)?
+        };
+        let factors = ib
+            .systems()
+            .iter()
+            .map(|(_, s)| (s.key().to_hex(), s.factor_data()))
+            .collect();
+        let record = ib.record();
+        sim.set_forcing(Box::new(ib));
+        let ib_setup_s = t1.elapsed().as_secs_f64();
+        let t_end = case.t_end();
+        let total_steps = (t_end / params.dt).ceil() as u64;
+        let setup = SetupInfo {
+            cells: grid.cells(),
+            dt: params.dt,
+            points: body.n_points(),
+            t_end,
+            total_steps,
+            fluid_setup_s,
+            ib_setup_s,
+            from_cache,
+        };
+        Ok(PlateRun { case, grid, body, sim, record, systems: factors, setup })
+    }
+
+    /// The keys of the force systems a case needs (to look factors up before `new`).
+    pub fn keys(case: &PlateCase) -> Result<Vec<IbKey>, CaseError> {
+        case.validate()?;
+        let grid = case.grid()?;
+        let params = case.fluid_params(&grid);
+        let body = Body::flat_plate(&case.plate(), case.domain.h)?;
+        let sim = Simulation::new(&grid, params)?;
+        Ok(ImmersedBoundary::keys(&grid, &body, case.kernel, &sim.stage_coefs()))
+    }
+
+    /// The factorised force systems, for a cache.
+    pub fn factors(&self) -> &[Factor] {
+        &self.systems
+    }
+
+    /// Steps taken so far.
+    pub fn steps(&self) -> u64 {
+        self.sim.steps()
+    }
+
+    /// Steps left to `t_end`.
+    pub fn remaining(&self) -> u64 {
+        self.setup.total_steps.saturating_sub(self.sim.steps())
+    }
+
+    /// Advances by at most `n` steps (never past `t_end`). On return the discrete
+    /// divergence is zero to round-off; an error (non-finite fields, CFL exceeded)
+    /// leaves the run stopped.
+    pub fn advance(&mut self, n: u64) -> Result<StepInfo, CaseError> {
+        let n = n.min(self.remaining());
+        if n == 0 {
+            return Ok(StepInfo { time: self.sim.time(), ..Default::default() });
+        }
+        Ok(self.sim.advance(n)?)
+    }
+
+    /// Times and `[C_D, C_L, C_S]` histories so far.
+    pub fn history(&self) -> (Vec<f64>, [Vec<f64>; 3]) {
+        let r = self.record.lock().expect("force record poisoned");
+        (r.t.clone(), r.coefficients(&Reference::default()))
+    }
+
+    /// Period means, power term, power factor and period-to-period change.
+    pub fn summary(&self) -> Result<ForceSummary, CaseError> {
+        let (t, [cd, cl, cs]) = self.history();
+        Ok(summarize(&t, &cd, &cl, &cs, &self.case.motion(), &self.case.averaging())?)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn averaging_rule_uses_whole_periods() {
+        let mut c = PlateCase::new(1.0, 0.49, Resolution::Quick);
+        let t = std::f64::consts::PI / 0.49;
+        assert_eq!(c.periods(), 2);
+        assert!((c.t_end() - (10.0 + 2.0 * t)).abs() < 1e-12);
+        c.k = 0.1; // T = 31.4 > window
+        assert_eq!(c.periods(), 0);
+        assert!((c.t_end() - 40.0).abs() < 1e-12);
+        c.k = 0.15; // T = 20.9: one period fits the window
+        assert_eq!(c.periods(), 1);
+        c.amplitude = 0.0;
+        assert_eq!(c.periods(), 0);
+        assert_eq!(c.averaging().fixed_window, 30.0);
+    }
+
+    #[test]
+    fn bad_cases_are_typed_errors() {
+        let mut c = PlateCase::new(1.5, 0.49, Resolution::Quick);
+        assert!(matches!(c.validate(), Err(CaseError::BadCase { name: "A", .. })));
+        c.amplitude = 0.5;
+        c.domain.h = 0.2;
+        assert!(matches!(c.validate(), Err(CaseError::BadCase { name: "h", .. })));
+        c.domain.h = 0.08;
+        c.k = -0.1;
+        assert!(matches!(c.validate(), Err(CaseError::BadCase { name: "k", .. })));
+        c.k = 0.5;
+        assert!(c.validate().is_ok());
+    }
+
+    #[test]
+    fn time_step_covers_the_design_space() {
+        let c = PlateCase::new(0.0, 0.0, Resolution::Quick);
+        let g = c.grid().unwrap();
+        let dt = c.dt(&g);
+        assert!((dt - 0.5 * 0.08 / (1.5 * 5f64.sqrt())).abs() < 1e-12);
+        let c2 = PlateCase::new(1.0, 1.0, Resolution::Quick);
+        assert_eq!(c2.dt(&c2.grid().unwrap()), dt);
+    }
+}
