@@ -19,3 +19,4 @@ pub mod fluid;
 pub mod params;
 pub mod scheme;
 pub mod simulation;
+pub mod case;
