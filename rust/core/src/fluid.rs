@@ -12,18 +12,22 @@
 
 #![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
 
-use crate::operators::{stencil_sum, Operators, Term, Weight, PAR_MIN};
+use crate::operators::{kron_map, kron_split, stencil_sum, Operators, Term, Weight, PAR_MIN};
 use crate::params::FringeParams;
 use rayon::prelude::*;
 
-/// `u = qs / area + u_inf`: face velocities from the fluxes `qs = C s`.
+/// `u = qs / area + u_inf`: face velocities from the fluxes `qs = C s` (one pass).
 pub fn face_velocity(ops: &Operators, qs: &[f64], u_inf: [f64; 3], u: &mut [f64]) {
-    u.copy_from_slice(qs);
-    ops.scale(&ops.faces, u, Operators::inv_area_weight);
     for (c, part) in ops.faces.split_mut(u).into_iter().enumerate() {
-        if u_inf[c] != 0.0 {
-            part.par_iter_mut().for_each(|x| *x += u_inf[c]);
-        }
+        let w = ops.weights(c, Operators::inv_area_weight);
+        let uc = u_inf[c];
+        kron_map(
+            &ops.faces.blocks[c],
+            w,
+            ops.faces.comp(qs, c),
+            part,
+            |q, w| q * w + uc,
+        );
     }
 }
 
@@ -31,12 +35,28 @@ pub fn face_velocity(ops: &Operators, qs: &[f64], u_inf: [f64; 3], u: &mut [f64]
 /// then `omega = circ / dual area` and `w = *1^-1 circ` (vorticity integrated along
 /// the edge). `tmp` is face-sized scratch.
 pub fn vorticity(ops: &Operators, qs: &[f64], tmp: &mut [f64], omega: &mut [f64], w: &mut [f64]) {
-    tmp.copy_from_slice(qs);
-    ops.star2(tmp);
+    for (c, part) in ops.faces.split_mut(tmp).into_iter().enumerate() {
+        let wt = ops.weights(c, Operators::star2_weight);
+        kron_map(
+            &ops.faces.blocks[c],
+            wt,
+            ops.faces.comp(qs, c),
+            part,
+            |q, w| q * w,
+        );
+    }
     ops.curl_t(tmp, omega);
-    w.copy_from_slice(omega);
-    ops.star1_inv(w);
-    ops.scale(&ops.edges, omega, Operators::inv_dual_area_weight);
+    let el = ops.edges;
+    for (c, (om, wc)) in el
+        .split_mut(omega)
+        .into_iter()
+        .zip(el.split_mut(w))
+        .enumerate()
+    {
+        let w1 = ops.weights(c, Operators::inv_dual_area_weight);
+        let w2 = ops.weights(c, Operators::star1_inv_weight);
+        kron_split(&el.blocks[c], w1, w2, om, wc);
+    }
 }
 
 /// Scratch of the convection kernel.

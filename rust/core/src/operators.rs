@@ -338,6 +338,76 @@ pub(crate) fn scale_block(data: &mut [f64], b: &Block, w: [&[f64]; 3]) {
     }
 }
 
+/// `dst[t] = f(src[t], w0[g0] w1[g1] w2[g2])` with `g` the global coordinates of
+/// entry `t` of block `b`, in one pass.
+pub(crate) fn kron_map(
+    b: &Block,
+    w: [&[f64]; 3],
+    src: &[f64],
+    dst: &mut [f64],
+    f: impl Fn(f64, f64) -> f64 + Sync,
+) {
+    let (s, o) = (b.shape, b.origin);
+    let nx = s[0];
+    if nx == 0 || s[1] * s[2] == 0 {
+        return;
+    }
+    let wx = &w[0][o[0]..o[0] + nx];
+    let body = |(row, d): (usize, &mut [f64])| {
+        let (j, k) = (row % s[1], row / s[1]);
+        let wjk = w[1][o[1] + j] * w[2][o[2] + k];
+        let x = &src[row * nx..(row + 1) * nx];
+        for i in 0..nx {
+            d[i] = f(x[i], wjk * wx[i]);
+        }
+    };
+    if dst.len() >= PAR_MIN {
+        dst[..b.len()].par_chunks_mut(nx).enumerate().for_each(body);
+    } else {
+        dst[..b.len()].chunks_mut(nx).enumerate().for_each(body);
+    }
+}
+
+/// In one pass: `b2[t] = x[t] * W2(t)` and then `x[t] *= W1(t)` (Kronecker weights
+/// `W1`, `W2` as in [`kron_map`]).
+pub(crate) fn kron_split(
+    b: &Block,
+    w1: [&[f64]; 3],
+    w2: [&[f64]; 3],
+    x: &mut [f64],
+    b2: &mut [f64],
+) {
+    let (s, o) = (b.shape, b.origin);
+    let nx = s[0];
+    if nx == 0 || s[1] * s[2] == 0 {
+        return;
+    }
+    let (wx1, wx2) = (&w1[0][o[0]..o[0] + nx], &w2[0][o[0]..o[0] + nx]);
+    let body = |(row, (a, c)): (usize, (&mut [f64], &mut [f64]))| {
+        let (j, k) = (row % s[1], row / s[1]);
+        let s1 = w1[1][o[1] + j] * w1[2][o[2] + k];
+        let s2 = w2[1][o[1] + j] * w2[2][o[2] + k];
+        for i in 0..nx {
+            c[i] = a[i] * s2 * wx2[i];
+            a[i] *= s1 * wx1[i];
+        }
+    };
+    let n = b.len();
+    if n >= PAR_MIN {
+        x[..n]
+            .par_chunks_mut(nx)
+            .zip(b2[..n].par_chunks_mut(nx))
+            .enumerate()
+            .for_each(body);
+    } else {
+        x[..n]
+            .chunks_mut(nx)
+            .zip(b2[..n].chunks_mut(nx))
+            .enumerate()
+            .for_each(body);
+    }
+}
+
 /// Unit vector along axis `d` as a signed shift.
 fn e(d: usize) -> [isize; 3] {
     let mut v = [0; 3];
@@ -435,6 +505,15 @@ impl Operators {
     /// Dual widths (at nodes `0..=n`) along axis `d`.
     pub fn dual_widths(&self, d: usize) -> &[f64] {
         &self.hs[d]
+    }
+
+    /// The three 1-D weight vectors of component `c` for the weight rule `w(c, d)`.
+    pub fn weights(&self, c: usize, w: impl Fn(usize, usize) -> Weight) -> [&[f64]; 3] {
+        [
+            self.weight(w(c, 0), 0),
+            self.weight(w(c, 1), 1),
+            self.weight(w(c, 2), 2),
+        ]
     }
 
     /// Multiplies every component `c` of `v` (layout `l`) by the Kronecker weight

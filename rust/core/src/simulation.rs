@@ -316,8 +316,8 @@ impl Simulation {
     }
 
     /// Phase (a) of a stage starting at time `t`: the right-hand side of `K s' = rhs`
-    /// into `self.rhs`, and the explicit terms of this evaluation into `self.n_cur`
-    /// (stored `hs`-weighted, i.e. as `*2` times their fluxes). On return `self.u`
+    /// into `self.rhs`, and the explicit terms of this evaluation (face velocities per
+    /// time) into `self.n_cur`. On return `self.u`
     /// holds the face velocity at `t` and `self.omega` the vorticity.
     fn build_rhs(&mut self, st: &Stage, t: f64, use_prev: bool) {
         let ops = &self.ops;
@@ -333,27 +333,36 @@ impl Simulation {
         if let Some(bf) = &self.body_force {
             bf.add(t, &mut self.n_cur);
         }
-        // Velocity -> *2 flux: times area * hs / area = hs along the normal.
-        ops.scale(&ops.faces, &mut self.n_cur, |c, d| {
-            if c == d {
-                Weight::Hs
-            } else {
-                Weight::One
-            }
-        });
-        // F = *2 (qs / dt - nu alpha C w) + gamma N + zeta N_prev.
+        // F = *2 (qs / dt - nu alpha C w) + hs (gamma N + zeta N_prev), one pass: the
+        // explicit terms are velocities, and *2 times their fluxes (area u) is hs u.
         ops.curl(&self.w, &mut self.tmpf);
         let (inv_dt, va) = (1.0 / p.dt, p.nu * st.alpha);
-        self.tmpf
-            .par_iter_mut()
-            .zip(self.qs.par_iter())
-            .for_each(|(f, q)| *f = q * inv_dt - va * *f);
-        ops.star2(&mut self.tmpf);
         let (g, z) = (st.gamma, if use_prev { st.zeta } else { 0.0 });
-        self.tmpf
-            .par_iter_mut()
-            .zip(self.n_cur.par_iter().zip(self.n_prev.par_iter()))
-            .for_each(|(f, (a, b))| *f += g * a + z * b);
+        for (c, f) in ops.faces.split_mut(&mut self.tmpf).into_iter().enumerate() {
+            let b = ops.faces.blocks[c];
+            let w1: [&[f64]; 3] =
+                std::array::from_fn(|d| ops.weight(Operators::star2_weight(c, d), d));
+            let w2: [&[f64]; 3] = std::array::from_fn(|d| {
+                ops.weight(if d == c { Weight::Hs } else { Weight::One }, d)
+            });
+            let (qs, n, np) = (
+                ops.faces.comp(&self.qs, c),
+                ops.faces.comp(&self.n_cur, c),
+                ops.faces.comp(&self.n_prev, c),
+            );
+            let nx = b.shape[0];
+            let (wx1, wx2) = (&w1[0][..nx], &w2[0][..nx]);
+            f.par_chunks_mut(nx).enumerate().for_each(|(row, fr)| {
+                let (j, k) = (row % b.shape[1], row / b.shape[1]);
+                let (s1, s2) = (w1[1][j] * w1[2][k], w2[1][j] * w2[2][k]);
+                let o = row * nx;
+                let (qr, nr, pr) = (&qs[o..o + nx], &n[o..o + nx], &np[o..o + nx]);
+                for i in 0..nx {
+                    fr[i] = s1 * wx1[i] * (qr[i] * inv_dt - va * fr[i])
+                        + s2 * wx2[i] * (g * nr[i] + z * pr[i]);
+                }
+            });
+        }
         ops.curl_t(&self.tmpf, &mut self.rhs);
     }
 
