@@ -225,6 +225,13 @@ def _solver_progress(quiet: bool, total_hint: int | None = None):
 @click.option(
     "--t-end", type=float, default=None, help="End time (default: transient + whole periods)."
 )
+@click.option(
+    "--t-skip",
+    type=float,
+    default=10.0,
+    show_default=True,
+    help="Start-up transient left out of the means.",
+)
 @click.option("--out", type=click.Path(file_okay=False), help="Write forces.csv and run.json here.")
 @click.option(
     "--snapshot",
@@ -240,7 +247,9 @@ def _solver_progress(quiet: bool, total_hint: int | None = None):
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @click.option("--json", "as_json", is_flag=True, help="Last stdout line: the result as JSON.")
 @guarded
-def evaluate(amplitude, k, resolution, aoa, re, t_end, out, snapshot, cache_dir, quiet, as_json):
+def evaluate(
+    amplitude, k, resolution, aoa, re, t_end, t_skip, out, snapshot, cache_dir, quiet, as_json
+):
     """One flow simulation of the plate: forces and power factor."""
     from ._solver import SolverError
     from .solver import default_cache_dir, run_plate, write_outputs, write_snapshot
@@ -256,6 +265,7 @@ def evaluate(amplitude, k, resolution, aoa, re, t_end, out, snapshot, cache_dir,
         aoa=aoa,
         re=re,
         t_end=t_end,
+        t_skip=t_skip,
         design_a_max=max(1.0, amplitude),
         design_k_max=max(1.0, k),
     )

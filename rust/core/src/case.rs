@@ -15,7 +15,10 @@ use std::sync::{Arc, Mutex};
 use crate::body::{Body, BodyError, PlateParams};
 use crate::delta::Kernel;
 use crate::error::SolverError;
-use crate::forces::{summarize, Averaging, ForceError, ForceRecord, ForceSummary, Motion, Reference};
+use crate::forces::{
+    summarize, summarize_window, Averaging, ForceError, ForceRecord, ForceSummary, Motion,
+    Reference,
+};
 use crate::grid::Grid;
 use crate::ib::{
     operator_fingerprint, required_uniform_box, IbError, IbKey, IbSystem, ImmersedBoundary,
@@ -87,7 +90,10 @@ impl PlateCase {
 
     /// The motion.
     pub fn motion(&self) -> Motion {
-        Motion { amplitude: self.amplitude, k: self.k }
+        Motion {
+            amplitude: self.amplitude,
+            k: self.k,
+        }
     }
 
     /// Rejects what the solver cannot run.
@@ -102,7 +108,11 @@ impl PlateCase {
             return bad("k", self.k, "must be in [0, design_k_max]");
         }
         if !(self.design_amplitude_max.is_finite() && self.design_amplitude_max <= 4.0) {
-            return bad("design_amplitude_max", self.design_amplitude_max, "must be <= 4 chords");
+            return bad(
+                "design_amplitude_max",
+                self.design_amplitude_max,
+                "must be <= 4 chords",
+            );
         }
         if !(self.design_k_max.is_finite() && self.design_k_max <= 4.0) {
             return bad("design_k_max", self.design_k_max, "must be <= 4");
@@ -114,7 +124,11 @@ impl PlateCase {
             return bad("re", self.re, "must be in (0, 5000]");
         }
         if !(self.domain.h > 0.0 && self.domain.h <= H_MAX) {
-            return bad("h", self.domain.h, "too coarse for the body: at most 0.1 (ten cells per chord)");
+            return bad(
+                "h",
+                self.domain.h,
+                "too coarse for the body: at most 0.1 (ten cells per chord)",
+            );
         }
         if !(self.cfl > 0.0 && self.cfl <= self.cfl_max) {
             return bad("cfl", self.cfl, "must be in (0, cfl_max]");
@@ -212,7 +226,11 @@ impl PlateCase {
         FluidParams {
             nu: 1.0 / self.re,
             dt,
-            free_stream: FreeStream { speed: 1.0, amplitude: self.amplitude, k: self.k },
+            free_stream: FreeStream {
+                speed: 1.0,
+                amplitude: self.amplitude,
+                k: self.k,
+            },
             fringe: Some(fringe),
             scheme: self.scheme,
             cfl_max: self.cfl_max,
@@ -224,7 +242,11 @@ impl PlateCase {
 /// Why a plate run could not be set up or went wrong.
 #[derive(Debug)]
 pub enum CaseError {
-    BadCase { name: &'static str, value: f64, rule: &'static str },
+    BadCase {
+        name: &'static str,
+        value: f64,
+        rule: &'static str,
+    },
     Solver(SolverError),
     Ib(IbError),
     Body(BodyError),
@@ -326,7 +348,10 @@ impl PlateRun {
         let ib = if from_cache {
             ImmersedBoundary::from_systems(&sim.ops, &body, case.kernel, found)?
         } else {
-            let p = ImmersedBoundaryParams { kernel: case.kernel, ..Default::default() };
+            let p = ImmersedBoundaryParams {
+                kernel: case.kernel,
+                ..Default::default()
+            };
             ImmersedBoundary::build(&sim.ops, &sim.fdm(), &coefs, &body, &p)?
         };
         let factors = ib
@@ -349,7 +374,15 @@ impl PlateRun {
             ib_setup_s,
             from_cache,
         };
-        Ok(PlateRun { case, grid, body, sim, record, systems: factors, setup })
+        Ok(PlateRun {
+            case,
+            grid,
+            body,
+            sim,
+            record,
+            systems: factors,
+            setup,
+        })
     }
 
     /// The keys of the force systems a case needs (to look factors up before `new`).
@@ -359,7 +392,12 @@ impl PlateRun {
         let params = case.fluid_params(&grid);
         let body = Body::flat_plate(&case.plate(), case.domain.h)?;
         let sim = Simulation::new(&grid, params)?;
-        Ok(ImmersedBoundary::keys(&grid, &body, case.kernel, &sim.stage_coefs()))
+        Ok(ImmersedBoundary::keys(
+            &grid,
+            &body,
+            case.kernel,
+            &sim.stage_coefs(),
+        ))
     }
 
     /// The factorised force systems, for a cache.
@@ -383,7 +421,10 @@ impl PlateRun {
     pub fn advance(&mut self, n: u64) -> Result<StepInfo, CaseError> {
         let n = n.min(self.remaining());
         if n == 0 {
-            return Ok(StepInfo { time: self.sim.time(), ..Default::default() });
+            return Ok(StepInfo {
+                time: self.sim.time(),
+                ..Default::default()
+            });
         }
         Ok(self.sim.advance(n)?)
     }
@@ -394,10 +435,35 @@ impl PlateRun {
         (r.t.clone(), r.coefficients(&Reference::default()))
     }
 
-    /// Period means, power term, power factor and period-to-period change.
+    /// Period means, power term, power factor and period-to-period change: over whole
+    /// periods when the averaging rule has them (see [`PlateCase::periods`]); otherwise
+    /// (a period longer than the window, or an explicit `t_end` too short for whole
+    /// periods) over the fixed window from `t_skip` to the end.
     pub fn summary(&self) -> Result<ForceSummary, CaseError> {
         let (t, [cd, cl, cs]) = self.history();
-        Ok(summarize(&t, &cd, &cl, &cs, &self.case.motion(), &self.case.averaging())?)
+        let c = &self.case;
+        let t_last = t.last().copied().unwrap_or(0.0);
+        let whole = match c.motion().period() {
+            None => true,
+            Some(p) => {
+                let n = c.periods();
+                n > 0 && t_last - c.t_skip >= n as f64 * p * (1.0 - 1e-9)
+            }
+        };
+        if whole {
+            Ok(summarize(&t, &cd, &cl, &cs, &c.motion(), &c.averaging())?)
+        } else {
+            let len = (t_last - c.t_skip).min(c.window);
+            Ok(summarize_window(
+                &t,
+                &cd,
+                &cl,
+                &cs,
+                &c.motion(),
+                c.t_skip,
+                len,
+            )?)
+        }
     }
 }
 
@@ -424,13 +490,22 @@ mod tests {
     #[test]
     fn bad_cases_are_typed_errors() {
         let mut c = PlateCase::new(1.5, 0.49, Resolution::Quick);
-        assert!(matches!(c.validate(), Err(CaseError::BadCase { name: "A", .. })));
+        assert!(matches!(
+            c.validate(),
+            Err(CaseError::BadCase { name: "A", .. })
+        ));
         c.amplitude = 0.5;
         c.domain.h = 0.2;
-        assert!(matches!(c.validate(), Err(CaseError::BadCase { name: "h", .. })));
+        assert!(matches!(
+            c.validate(),
+            Err(CaseError::BadCase { name: "h", .. })
+        ));
         c.domain.h = 0.08;
         c.k = -0.1;
-        assert!(matches!(c.validate(), Err(CaseError::BadCase { name: "k", .. })));
+        assert!(matches!(
+            c.validate(),
+            Err(CaseError::BadCase { name: "k", .. })
+        ));
         c.k = 0.5;
         assert!(c.validate().is_ok());
     }

@@ -380,6 +380,26 @@ pub fn summarize(
             (t0, 0, vec![(t0, mid), (mid, t_end)])
         }
     };
+    Ok(finish(
+        t, cd, cl, cs, motion, period, t0, t_end, n_periods, &bounds,
+    ))
+}
+
+/// Means over `[t0, t_end]` and its sub-windows `bounds`, and the change between the
+/// last two sub-windows.
+#[allow(clippy::too_many_arguments)]
+fn finish(
+    t: &[f64],
+    cd: &[f64],
+    cl: &[f64],
+    cs: &[f64],
+    motion: &Motion,
+    period: Option<f64>,
+    t0: f64,
+    t_end: f64,
+    n_periods: usize,
+    bounds: &[(f64, f64)],
+) -> ForceSummary {
     let all = window_means(t, cd, cl, cs, motion, t0, t_end);
     let periods: Vec<WindowMeans> = bounds
         .iter()
@@ -399,7 +419,7 @@ pub fn summarize(
     } else {
         PeriodChange::default()
     };
-    Ok(ForceSummary {
+    ForceSummary {
         t0,
         t1: t_end,
         period,
@@ -411,7 +431,45 @@ pub fn summarize(
         pf: PowerFactor::new(all.cl, all.cd, all.power),
         periods,
         change,
-    })
+    }
+}
+
+/// Like [`summarize`], but over the fixed window `[t_end - len, t_end]` whatever the
+/// motion (`len <= 0`: everything after `t_skip`); the power term is still the mean of
+/// `C_S (-2 A k cos 2kt)` over the window, which is the period mean only when the window
+/// holds whole periods. For runs too short for, or periods too long for, whole periods.
+pub fn summarize_window(
+    t: &[f64],
+    cd: &[f64],
+    cl: &[f64],
+    cs: &[f64],
+    motion: &Motion,
+    t_skip: f64,
+    len: f64,
+) -> Result<ForceSummary, ForceError> {
+    let stationary = Motion {
+        amplitude: 0.0,
+        k: 0.0,
+    };
+    let avg = Averaging {
+        t_skip,
+        n_periods: None,
+        fixed_window: len,
+    };
+    let s = summarize(t, cd, cl, cs, &stationary, &avg)?;
+    let bounds: Vec<(f64, f64)> = s.periods.iter().map(|w| (w.t0, w.t1)).collect();
+    Ok(finish(
+        t,
+        cd,
+        cl,
+        cs,
+        motion,
+        motion.period(),
+        s.t0,
+        s.t1,
+        0,
+        &bounds,
+    ))
 }
 
 /// Force history of a run: the force of the fluid on the body after every step.
