@@ -93,3 +93,12 @@ def test_shipped_configs_are_valid():
         text = p.read_text()
         assert text.startswith("#"), f"{p.name} lacks a header comment"
         load(p)
+
+
+def test_embedded_default_is_the_shipped_paper_quick_config():
+    from pathlib import Path
+
+    from spanbo.defaults import default_config
+
+    shipped = Path(__file__).parent.parent / "configs" / "paper-quick.toml"
+    assert from_dict(default_config()) == load(shipped)

@@ -270,6 +270,7 @@ class Campaign:
         line = self._line(p, ev)
         if bar is not None:
             bar.write(line, file=sys.stdout)
+            sys.stdout.flush()  # a log file sees every evaluation as it finishes
             bar.update(1)
         self.echo(line)
 

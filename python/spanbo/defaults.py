@@ -1,16 +1,42 @@
-"""The configuration `spanbo optimize` runs when given none."""
+"""The configuration `spanbo optimize` runs when given none: the study's campaign at
+the quick resolution (the same as configs/paper-quick.toml, which a test keeps equal)."""
 
 from __future__ import annotations
 
-DEFAULT_NAME = "cosine"
+import tomllib
+
+DEFAULT_NAME = "paper-quick"
+
+DEFAULT_TOML = """
+seed = 0
+
+[objective]
+kind = "plate"
+resolution = "quick"
+aoa = 25.0
+re = 300.0
+
+[variables]
+A = [0.0, 1.0]
+k = [0.0, 1.0]
+
+[design]
+initial = 20
+
+[optimizer]
+iterations = 15
+
+[executor]
+kind = "local"
+workers = 1
+
+[plots]
+snapshots = [0, 5, 10, 15]
+contrast_grids = [9, 17]
+"""
 
 
 def default_config() -> dict:
-    """The study's check problem: the cosine mixture, a 20-point optimal Latin
-    hypercube and 15 hedged iterations."""
-    return {
-        "seed": 0,
-        "objective": {"kind": "cosine"},
-        "design": {"initial": 20},
-        "optimizer": {"iterations": 15},
-    }
+    """The embedded default: A, k in [0, 1], a 20-point optimal Latin hypercube, 15
+    hedged iterations, quick resolution, evaluated one at a time on this machine."""
+    return tomllib.loads(DEFAULT_TOML)

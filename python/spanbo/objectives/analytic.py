@@ -7,7 +7,18 @@ import numpy as np
 from .base import Evaluation, Objective
 
 
-class Cosine(Objective):
+class _Analytic(Objective):
+    """An analytic function ``f(x: (m, d)) -> (m,)`` of the named variables."""
+
+    @staticmethod
+    def f(x: np.ndarray) -> np.ndarray:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def __call__(self, x):
+        return Evaluation(float(self.f(np.array([x[n] for n in self.names]))[0]))
+
+
+class Cosine(_Analytic):
     """The study's check problem: f = 0.1 (cos 5 pi x1 + cos 5 pi x2) - (x1^2 + x2^2)
     on [-1, 1]^2; global maximum 0.2 at the origin, a grid of local maxima around it."""
 
@@ -20,11 +31,8 @@ class Cosine(Objective):
         x = np.atleast_2d(x)
         return 0.1 * np.cos(5 * np.pi * x).sum(axis=1) - (x * x).sum(axis=1)
 
-    def __call__(self, x):
-        return Evaluation(float(self.f(np.array([x[n] for n in self.names]))[0]))
 
-
-class Branin(Objective):
+class Branin(_Analytic):
     """Negated Branin-Hoo on [-5, 10] x [0, 15]; maximum -0.397887 at three points."""
 
     names = ("x1", "x2")
@@ -38,9 +46,6 @@ class Branin(Objective):
         r, s, t = 6.0, 10.0, 1 / (8 * np.pi)
         x1, x2 = x[:, 0], x[:, 1]
         return -(a * (x2 - b * x1**2 + c * x1 - r) ** 2 + s * (1 - t) * np.cos(x1) + s)
-
-    def __call__(self, x):
-        return Evaluation(float(self.f(np.array([x[n] for n in self.names]))[0]))
 
 
 _H3_A = np.array([[3.0, 10, 30], [0.1, 10, 35], [3.0, 10, 30], [0.1, 10, 35]])
@@ -72,7 +77,7 @@ def _hartmann(x, a, p):
     return np.exp(-inner) @ _H_ALPHA
 
 
-class Hartmann3(Objective):
+class Hartmann3(_Analytic):
     """Hartmann-3 (sign flipped to a maximum) on [0, 1]^3; maximum 3.86278."""
 
     names = ("x1", "x2", "x3")
@@ -83,11 +88,8 @@ class Hartmann3(Objective):
     def f(x):
         return _hartmann(x, _H3_A, _H3_P)
 
-    def __call__(self, x):
-        return Evaluation(float(self.f(np.array([x[n] for n in self.names]))[0]))
 
-
-class Hartmann6(Objective):
+class Hartmann6(_Analytic):
     """Hartmann-6 (sign flipped to a maximum) on [0, 1]^6; maximum 3.32237."""
 
     names = tuple(f"x{i}" for i in range(1, 7))
@@ -97,9 +99,6 @@ class Hartmann6(Objective):
     @staticmethod
     def f(x):
         return _hartmann(x, _H6_A, _H6_P)
-
-    def __call__(self, x):
-        return Evaluation(float(self.f(np.array([x[n] for n in self.names]))[0]))
 
 
 ANALYTIC = {"cosine": Cosine, "branin": Branin, "hartmann3": Hartmann3, "hartmann6": Hartmann6}
