@@ -300,6 +300,12 @@ impl BodyForce {
     }
 }
 
+/// The larger of two non-negative numbers, NaN if either is NaN.
+#[inline(always)]
+fn max_nan(x: f64, y: f64) -> f64 {
+    0.5 * (x + y + (x - y).abs())
+}
+
 /// The CFL number `dt * max over cells of sum_c max(|u_c|) / h_c` (the larger of a
 /// cell's two face velocities per axis).
 pub fn cfl_number(ops: &Operators, u: &[f64], dt: f64) -> f64 {
@@ -325,9 +331,9 @@ pub fn cfl_number(ops: &Operators, u: &[f64], dt: f64) -> f64 {
                 let cy = ih[1][j];
                 let cz = ih[2][k];
                 for i in 0..n[0] {
-                    let a = u0[r0 + i].abs().max(u0[r0 + i + 1].abs()) * ih[0][i];
-                    let b = u1[r1 + i].abs().max(u1[r1p + i].abs()) * cy;
-                    let c = u2[r2 + i].abs().max(u2[r2p + i].abs()) * cz;
+                    let a = max_nan(u0[r0 + i].abs(), u0[r0 + i + 1].abs()) * ih[0][i];
+                    let b = max_nan(u1[r1 + i].abs(), u1[r1p + i].abs()) * cy;
+                    let c = max_nan(u2[r2 + i].abs(), u2[r2p + i].abs()) * cz;
                     let v = a + b + c;
                     // NaN compares false: propagate it explicitly.
                     if v.is_nan() {
@@ -355,7 +361,7 @@ pub fn cfl_number(ops: &Operators, u: &[f64], dt: f64) -> f64 {
 pub fn max_divergence(ops: &Operators, q: &[f64], cells: &mut [f64]) -> f64 {
     ops.div(q, cells);
     ops.star3(cells);
-    cells.par_iter().map(|x| x.abs()).reduce(|| 0.0, f64::max)
+    cells.par_iter().map(|x| x.abs()).reduce(|| 0.0, max_nan)
 }
 
 /// True if every entry is finite.

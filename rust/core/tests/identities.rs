@@ -412,3 +412,23 @@ fn rotational_convection_conserves_kinetic_energy() {
     assert!(scale > 1.0);
     assert!(p.abs() < 1e-12 * scale);
 }
+
+#[test]
+fn cfl_number_of_a_uniform_flow() {
+    use spanbo_core::fluid::cfl_number;
+    let grid = Grid::new([
+        Axis::uniform(0.0, 1.0, 10),
+        Axis::uniform(0.0, 2.0, 8),
+        Axis::uniform(0.0, 1.0, 5),
+    ]);
+    let ops = Operators::new(&grid);
+    let mut u = vec![0.0; ops.faces.len];
+    for (c, part) in ops.faces.split_mut(&mut u).into_iter().enumerate() {
+        part.fill([1.0, -0.5, 0.25][c]);
+    }
+    let dt = 0.01;
+    let expect = dt * (1.0 / 0.1 + 0.5 / 0.25 + 0.25 / 0.2);
+    assert!((cfl_number(&ops, &u, dt) - expect).abs() < 1e-14);
+    u[7] = f64::NAN;
+    assert!(cfl_number(&ops, &u, dt).is_nan());
+}
