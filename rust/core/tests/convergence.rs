@@ -523,3 +523,32 @@ fn simulation_can_move_between_threads() {
     assert_sync::<spanbo_core::fdm::FdmSolver>();
     assert_sync::<spanbo_core::operators::Operators>();
 }
+
+#[test]
+fn set_fluxes_projects_onto_the_discrete_stream_functions() {
+    // A discretely solenoidal field plus the free stream is reproduced exactly.
+    let _serial = serial();
+    let fs = FreeStream {
+        speed: 0.7,
+        amplitude: 0.3,
+        k: 0.5,
+    };
+    let (g, mut sim) = taylor_green(
+        12,
+        FluidParams {
+            nu: 0.05,
+            dt: 0.01,
+            free_stream: fs,
+            ..Default::default()
+        },
+    );
+    let mut q = exact_fluxes(&g, &sim);
+    sim.ops.add_uniform_flux(fs.velocity(0.4), &mut q);
+    sim.set_fluxes(&q, 0.4).unwrap();
+    let mut back = vec![0.0; q.len()];
+    sim.fluxes(&mut back).unwrap();
+    let err = max_abs(&q.iter().zip(&back).map(|(a, b)| a - b).collect::<Vec<_>>()) / max_abs(&q);
+    println!("projection round trip: {err:.2e}");
+    assert!(err < 1e-12);
+    assert!(sim.max_divergence() < 1e-12);
+}
