@@ -429,6 +429,10 @@ fn build_time_on_the_study_domain() {
 /// `SPANBO_T_END=6 cargo test --release --test ib_fluid re100 -- --ignored --nocapture`.
 /// The stationary AR = 2 plate at Re = 100 and 30 deg; the published immersed-boundary
 /// values at h = 0.04, means over t in [15, 20], are C_L = 0.706, C_D = 0.739.
+/// Measured with this test (Roma kernel, dt from a speed of 3 at CFL 0.5, fringe over
+/// x in [4, 5.5]): `SPANBO_T_END=20 SPANBO_IB_H=0.04` gives C_D = 0.7557, C_L = 0.7277
+/// (+2.3 %, +3.1 %; 678 024 cells, 3000 steps); `SPANBO_T_END=20` at h = 0.08 gives
+/// C_D = 0.834, C_L = 0.623 over [19, 20].
 #[test]
 #[ignore]
 fn re100_plate_forces_at_quick() {
