@@ -104,3 +104,14 @@ def test_dask_local_cluster_finishes_after_a_worker_is_killed(tmp_path):
         assert r["status"] == "ok" or r["error"] == "worker died"
     assert camp.opt.hedge.updates == 3
     assert np.isfinite(res.best_value)
+
+
+def test_jobqueue_arguments_follow_the_config():
+    from spanbo.config import load
+    from spanbo.dask_executor import jobqueue_kwargs
+
+    cfg = load(__import__("pathlib").Path(__file__).parent.parent / "configs" / "paper-slurm.toml")
+    kw = jobqueue_kwargs(cfg.executor, 8)
+    assert kw["cores"] == 8 and kw["processes"] == 1 and kw["queue"] == "compute"
+    assert kw["walltime"] == "04:00:00" and "account" not in kw
+    assert "export RAYON_NUM_THREADS=8" in kw["job_script_prologue"]
