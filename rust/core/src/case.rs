@@ -133,14 +133,14 @@ impl PlateCase {
         if !(self.cfl > 0.0 && self.cfl <= self.cfl_max) {
             return bad("cfl", self.cfl, "must be in (0, cfl_max]");
         }
-        if !(self.overspeed >= 1.0) {
+        if !(1.0..).contains(&self.overspeed) {
             return bad("overspeed", self.overspeed, "must be >= 1");
         }
         if !(self.t_skip >= 0.0 && self.window > 0.0) {
             return bad("t_skip", self.t_skip, "t_skip >= 0 and window > 0 needed");
         }
         if let Some(t) = self.t_end {
-            if !(t > self.t_skip) {
+            if t.is_nan() || t <= self.t_skip {
                 return bad("t_end", t, "must exceed t_skip");
             }
         }

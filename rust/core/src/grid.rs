@@ -70,7 +70,9 @@ impl Axis {
     /// A uniform axis of `n` cells on `[lo, hi]`.
     pub fn uniform(lo: f64, hi: f64, n: usize) -> Axis {
         let h = (hi - lo) / n as f64;
-        Axis { nodes: (0..=n).map(|i| lo + i as f64 * h).collect() }
+        Axis {
+            nodes: (0..=n).map(|i| lo + i as f64 * h).collect(),
+        }
     }
 
     /// Number of cells.
@@ -167,7 +169,11 @@ impl Grid {
     pub fn face_pos(&self, c: usize, idx: [usize; 3]) -> [f64; 3] {
         let mut p = [0.0; 3];
         for d in 0..3 {
-            p[d] = if d == c { self.axes[d].nodes[idx[d]] } else { self.axes[d].center(idx[d]) };
+            p[d] = if d == c {
+                self.axes[d].nodes[idx[d]]
+            } else {
+                self.axes[d].center(idx[d])
+            };
         }
         p
     }
@@ -180,7 +186,11 @@ impl Grid {
     pub fn edge_pos(&self, c: usize, idx: [usize; 3]) -> [f64; 3] {
         let mut p = [0.0; 3];
         for d in 0..3 {
-            p[d] = if d == c { self.axes[d].center(idx[d]) } else { self.axes[d].nodes[idx[d]] };
+            p[d] = if d == c {
+                self.axes[d].center(idx[d])
+            } else {
+                self.axes[d].nodes[idx[d]]
+            };
         }
         p
     }
@@ -192,13 +202,25 @@ mod tests {
 
     #[test]
     fn stretched_axis_is_uniform_in_box_and_reaches_far_field() {
-        let p = AxisParams { lo: -4.0, hi: 6.0, box_lo: -0.3, box_hi: 1.3, h: 0.04, ratio: 1.05, max_width: 0.5 };
+        let p = AxisParams {
+            lo: -4.0,
+            hi: 6.0,
+            box_lo: -0.3,
+            box_hi: 1.3,
+            h: 0.04,
+            ratio: 1.05,
+            max_width: 0.5,
+        };
         let a = Axis::stretched(&p);
         assert!(a.nodes[0] <= -4.0 && *a.nodes.last().unwrap() >= 6.0);
         for w in a.nodes.windows(2) {
             assert!(w[1] > w[0]);
         }
-        let i0 = a.nodes.iter().position(|&x| (x - -0.3).abs() < 1e-12).unwrap();
+        let i0 = a
+            .nodes
+            .iter()
+            .position(|&x| (x - -0.3).abs() < 1e-12)
+            .unwrap();
         for i in i0..i0 + 40 {
             assert!((a.width(i) - 0.04).abs() < 1e-12);
         }

@@ -7,16 +7,16 @@
 /// Version of the core crate.
 pub const VERSION: &str = env!("CARGO_PKG_VERSION");
 
-pub mod grid;
-pub mod delta;
 pub mod body;
-pub mod ib;
-pub mod forces;
+pub mod case;
+pub mod delta;
 pub mod error;
 pub mod fdm;
-pub mod operators;
 pub mod fluid;
+pub mod forces;
+pub mod grid;
+pub mod ib;
+pub mod operators;
 pub mod params;
 pub mod scheme;
 pub mod simulation;
-pub mod case;
