@@ -24,6 +24,18 @@ class BadInput(click.ClickException):
         click.echo(f"error: {self.format_message()}", err=True)
 
 
+def _solver_error():
+    try:
+        from ._solver import SolverError
+
+        return SolverError
+    except ImportError:  # pragma: no cover - a build without the extension
+        return RuntimeError
+
+
+SolverStopped = _solver_error()
+
+
 def guarded(fn):
     """Turns configuration errors into one-line messages with exit code 2 and
     Ctrl-C into a hint on how to resume."""
@@ -34,6 +46,9 @@ def guarded(fn):
             return fn(*a, **kw)
         except ConfigError as e:
             raise BadInput(str(e)) from None
+        except SolverStopped as e:
+            click.echo(f"error: solver stopped: {e}", err=True)
+            sys.exit(1)
         except KeyboardInterrupt:
             click.echo("interrupted; run the same command again to resume", err=True)
             sys.exit(130)
@@ -251,7 +266,6 @@ def evaluate(
     amplitude, k, resolution, aoa, re, t_end, t_skip, out, snapshot, cache_dir, quiet, as_json
 ):
     """One flow simulation of the plate: forces and power factor."""
-    from ._solver import SolverError
     from .solver import default_cache_dir, run_plate, write_outputs, write_snapshot
 
     if out:
@@ -274,9 +288,6 @@ def evaluate(
         res, sim = run_plate(spec, cache_dir or default_cache_dir(), update)
     except ValueError as e:
         raise BadInput(str(e)) from None
-    except SolverError as e:
-        click.echo(f"error: solver stopped: {e}", err=True)
-        sys.exit(1)
     finally:
         if bar is not None:
             bar.close()

@@ -24,7 +24,7 @@ use crate::ib::{
     operator_fingerprint, required_uniform_box, IbError, IbKey, IbSystem, ImmersedBoundary,
     ImmersedBoundaryParams,
 };
-use crate::params::{design_space_dt, DomainParams, FluidParams, FreeStream, Resolution};
+use crate::params::{cfl_dt, design_space_dt, DomainParams, FluidParams, FreeStream, Resolution};
 use crate::scheme::SchemeKind;
 use crate::simulation::{Simulation, StepInfo};
 
@@ -52,6 +52,9 @@ pub struct PlateCase {
     /// exceed the far-field speed.
     pub cfl: f64,
     pub overspeed: f64,
+    /// The smallest reference speed of the time step: the impulsive start drives the
+    /// flow round the plate's edges to about three times the free stream.
+    pub speed_floor: f64,
     /// A step whose CFL number exceeds this stops the run.
     pub cfl_max: f64,
     /// Start-up transient skipped before averaging.
@@ -80,6 +83,7 @@ impl PlateCase {
             design_k_max: 1.0,
             cfl: 0.5,
             overspeed: 1.5,
+            speed_floor: 3.0,
             cfl_max: 1.0,
             t_skip: 10.0,
             periods: 0,
@@ -206,16 +210,18 @@ impl PlateCase {
         Ok(dom.grid()?)
     }
 
-    /// The time step over the whole design space.
+    /// The time step over the whole design space: the CFL target for the largest
+    /// far-field speed times `overspeed`, or for `speed_floor` if that is larger.
     pub fn dt(&self, grid: &Grid) -> f64 {
-        design_space_dt(
+        let design = design_space_dt(
             grid,
             1.0,
             self.design_amplitude_max,
             self.design_k_max,
             self.overspeed,
             self.cfl,
-        )
+        );
+        design.min(cfl_dt(grid, self.speed_floor, self.cfl))
     }
 
     /// Parameters of the stepper on `grid`.
@@ -516,6 +522,10 @@ mod tests {
         let g = c.grid().unwrap();
         let dt = c.dt(&g);
         assert!((dt - 0.5 * 0.08 / (1.5 * 5f64.sqrt())).abs() < 1e-12);
+        let mut stationary = c.clone();
+        stationary.design_amplitude_max = 0.0;
+        stationary.design_k_max = 0.0;
+        assert!((stationary.dt(&g) - 0.5 * 0.08 / 3.0).abs() < 1e-12);
         let c2 = PlateCase::new(1.0, 1.0, Resolution::Quick);
         assert_eq!(c2.dt(&c2.grid().unwrap()), dt);
     }
