@@ -120,3 +120,10 @@ def test_bench_json(tmp_path):
     assert p.returncode == 0, p.stderr
     d = json.loads(p.stdout.strip().splitlines()[-1])
     assert d["cells"] == 54 * 48 * 64 and d["s_per_step"] > 0 and d["peak_rss_mb"] > 0
+
+
+def test_stationary_plate_averages_over_what_the_run_has():
+    res, _ = run_plate(PlateSpec(A=0.0, k=0.0, **SHORT), None)
+    assert res.summary["n_periods"] == 0 and res.power == 0.0
+    assert res.summary["t0"] == pytest.approx(0.25 - (0.25 - 0.1), abs=res.dt)
+    assert res.pf is None or res.pf > 0

@@ -153,7 +153,9 @@ class RunDir:
                     "changed: " + "; ".join(diff)
                 )
             return state
-        if p.exists() and any(p.iterdir()):
+        # a run that stopped before its first state was written left only these behind
+        own = {"config.toml", "run.json", "ib-cache", "figures", "state.json.tmp"}
+        if p.exists() and any(f.name not in own for f in p.iterdir()):
             raise ConfigError(f"--out: {p} is not empty and holds no spanbo run")
         p.mkdir(parents=True, exist_ok=True)
         return None

@@ -456,8 +456,12 @@ impl PlateRun {
                 n > 0 && t_last - c.t_skip >= n as f64 * p * (1.0 - 1e-9)
             }
         };
-        if whole {
+        if whole && c.motion().period().is_some() {
             Ok(summarize(&t, &cd, &cl, &cs, &c.motion(), &c.averaging())?)
+        } else if whole {
+            let mut avg = c.averaging();
+            avg.fixed_window = avg.fixed_window.min(t_last - c.t_skip);
+            Ok(summarize(&t, &cd, &cl, &cs, &c.motion(), &avg)?)
         } else {
             let len = (t_last - c.t_skip).min(c.window);
             Ok(summarize_window(
