@@ -26,3 +26,8 @@ bench:          ## optimiser benchmarks
 	python -m spanbo.benchmarks.overhead
 	python -m spanbo.benchmarks.cosine_seeds
 	python -m spanbo.benchmarks.cosine_seeds --margin-units raw
+	cargo bench --bench step -- 20 standard
+
+validate:       ## the solver's validation (about 25 min on 2 cores)
+	spanbo validate plate-re100 --resolution standard --aoa 25 --aoa 30
+	spanbo bench --resolution standard --steps 30
