@@ -125,6 +125,26 @@ def test_bad_input_exits_2_with_one_line_and_keeps_the_directory(tmp_path, text,
     assert (out / "keep.txt").read_text() == "precious"
 
 
+def test_workers_override_is_recorded_and_may_change_on_resume(tmp_path):
+    import tomllib
+
+    cfg = _write(
+        tmp_path,
+        "c.toml",
+        "[objective]\nkind = 'cosine'\n[variables]\nx1 = [-1.0, 1.0]\nx2 = [-1.0, 1.0]\n"
+        "[design]\ninitial = 4\n[optimizer]\niterations = 1\n",
+    )
+    out = tmp_path / "run"
+    spanbo("optimize", cfg, "--out", out, "--workers", 2, "--quiet", check=True)
+    resolved = tomllib.loads((out / "config.toml").read_text())
+    assert resolved["executor"]["workers"] == 2
+    assert len(_rows(out)) == 5
+    p = spanbo("optimize", cfg, "--out", out, "--workers", 0)
+    assert p.returncode == 2 and "--workers" in p.stderr
+    spanbo("optimize", cfg, "--out", out, "--workers", 1, "--quiet", check=True)
+    assert tomllib.loads((out / "config.toml").read_text())["executor"]["workers"] == 1
+
+
 def test_missing_config_and_unknown_function_exit_2(tmp_path):
     p = spanbo("optimize", tmp_path / "none.toml", "--out", tmp_path / "r")
     assert p.returncode == 2 and "cannot read" in p.stderr

@@ -15,16 +15,19 @@ from spanbo.config import from_dict
 from spanbo.executors import ProcessExecutor, make_executor, threads_per_worker
 
 SLOW_COSINE = (
-    f'{sys.executable} -c "import time, math; time.sleep({{delay}}); x1 = {{x1}}; x2 = {{x2}}; '
+    f'{sys.executable} -c "import time, math; t0 = time.time(); time.sleep({{delay}}); '
+    "x1 = {x1}; x2 = {x2}; open(r'{log}', 'a').write(f'{{t0}} {{time.time()}}\\n') if r'{log}' "
+    "else None; "
     'print(0.1 * (math.cos(5 * math.pi * x1) + math.cos(5 * math.pi * x2)) - x1 * x1 - x2 * x2)"'
 )
 
 
-def _cfg(kind="local", workers=2, initial=8, iterations=4, delay=0.3, retries=1):
+def _cfg(kind="local", workers=2, initial=8, iterations=4, delay=0.3, retries=1, log=""):
+    command = SLOW_COSINE.replace("{delay}", str(delay)).replace("{log}", str(log))
     return from_dict(
         {
             "seed": 2,
-            "objective": {"kind": "command", "command": SLOW_COSINE.replace("{delay}", str(delay))},
+            "objective": {"kind": "command", "command": command},
             "variables": {"x1": [-1.0, 1.0], "x2": [-1.0, 1.0]},
             "design": {"initial": initial},
             "optimizer": {"iterations": iterations},
@@ -41,16 +44,28 @@ def test_threads_per_worker_respects_the_cores():
     assert threads_per_worker(2, 3) == 3
 
 
+def _max_in_flight(log):
+    """The largest number of evaluations that were running at one moment."""
+    events = []
+    for line in log.read_text().splitlines():
+        t0, t1 = map(float, line.split())
+        events += [(t0, 1), (t1, -1)]
+    level = peak = 0
+    for _, step in sorted(events):
+        level += step
+        peak = max(peak, level)
+    return peak
+
+
 def test_process_pool_keeps_workers_busy_and_hedges_every_result(tmp_path):
-    cfg = _cfg(workers=2)
+    log = tmp_path / "intervals.log"
+    cfg = _cfg(workers=2, log=log)
     camp = Campaign(cfg, tmp_path / "run", progress=False)
-    t0 = time.time()
     res = camp.run(make_executor(cfg))
-    wall = time.time() - t0
     assert res.evaluations == 12 and res.failed == 0
     assert camp.opt.hedge.updates == 4
-    # twelve 0.3 s evaluations two at a time take well under their sequential sum
-    assert wall < 12 * 0.3 + 3.0
+    assert len(log.read_text().splitlines()) == 12
+    assert _max_in_flight(log) == 2  # both workers evaluating at once, never more
 
 
 class _Killer(threading.Thread):

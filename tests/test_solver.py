@@ -127,3 +127,102 @@ def test_stationary_plate_averages_over_what_the_run_has():
     assert res.summary["n_periods"] == 0 and res.power == 0.0
     assert res.summary["t0"] == pytest.approx(0.25 - (0.25 - 0.1), abs=res.dt)
     assert res.pf is None or res.pf > 0
+
+
+def _interrupt_after(steps):
+    def progress(done, total, info):
+        if done >= steps and not info.get("resumed"):
+            raise KeyboardInterrupt
+
+    return progress
+
+
+def test_an_interrupted_run_continues_from_its_checkpoint(tmp_path):
+    from spanbo.solver import RunCheckpoint
+
+    spec = PlateSpec(A=1.0, k=0.49, **SHORT)
+    whole, _ = run_plate(spec, tmp_path / "cache")
+    cp = RunCheckpoint(tmp_path / "cp.npz", every_s=1e9)
+    with pytest.raises(KeyboardInterrupt):
+        run_plate(spec, tmp_path / "cache", _interrupt_after(5), checkpoint=cp)
+    assert cp.path.exists()
+    seen = []
+    res, _ = run_plate(spec, tmp_path / "cache", lambda d, t, i: seen.append(d), checkpoint=cp)
+    at = res.setup["resumed_at_step"]
+    assert 5 <= at < whole.steps and seen[0] == at
+    assert res.steps == whole.steps
+    assert np.array_equal(res.history["t"], whole.history["t"])
+    for key in ("cd", "cl", "cs"):
+        np.testing.assert_allclose(res.history[key], whole.history[key], rtol=0, atol=1e-12)
+    assert res.pf == pytest.approx(whole.pf, rel=1e-12)
+
+
+def test_a_checkpoint_of_another_case_is_refused(tmp_path):
+    from spanbo.solver import CheckpointError, RunCheckpoint
+
+    cp = RunCheckpoint(tmp_path / "cp.npz")
+    with pytest.raises(KeyboardInterrupt):
+        run_plate(PlateSpec(A=1.0, k=0.49, **SHORT), None, _interrupt_after(3), checkpoint=cp)
+    before = cp.path.read_bytes()
+    with pytest.raises(CheckpointError, match="differs in A"):
+        run_plate(PlateSpec(A=0.5, k=0.49, **SHORT), None, checkpoint=cp)
+    assert cp.path.read_bytes() == before
+    cp.path.write_bytes(b"PK not really")
+    with pytest.raises(CheckpointError, match="damaged"):
+        run_plate(PlateSpec(A=1.0, k=0.49, **SHORT), None, checkpoint=cp)
+
+
+def test_evaluate_cli_resumes_after_sigterm(tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "ev"
+    args = [sys.executable, "-m", "spanbo.cli", "evaluate", "--A", "0.8", "--k", "0.6"]
+    args += ["--t-skip", "0.1", "--t-end", "3", "--quiet", "--json", "--out", str(out)]
+    args += ["--cache-dir", str(tmp_path / "cache")]
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 300
+    while not list((tmp_path / "cache").glob("*.npy")) and time.time() < deadline:
+        time.sleep(0.2)
+    time.sleep(2.0)  # some steps past the setup
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 143, err
+    assert "state saved" in err and (out / "checkpoint.npz").exists()
+    assert not (out / "run.json").exists()
+    p = _cli(*args[3:])
+    assert p.returncode == 0, p.stderr
+    assert "continued from the checkpoint at step" in p.stdout
+    res = json.loads(p.stdout.strip().splitlines()[-1])
+    assert not (out / "checkpoint.npz").exists()
+    forces = np.loadtxt(out / "forces.csv", delimiter=",", skiprows=1)
+    assert forces.shape == (res["steps"], 4) and np.all(np.diff(forces[:, 0]) > 0)
+    again = _cli(*args[3:])
+    assert again.returncode == 2 and "not empty" in again.stderr
+
+
+def test_plate_objective_keeps_one_checkpoint_per_case(tmp_path):
+    from spanbo.objectives.plate import Plate
+
+    obj = Plate(checkpoint_dir=str(tmp_path))
+    a = obj.checkpoint(obj.spec({"A": 0.5, "k": 0.5}))
+    assert a.path == obj.checkpoint(obj.spec({"A": 0.5, "k": 0.5})).path
+    assert a.path != obj.checkpoint(obj.spec({"A": 0.5, "k": 0.51})).path
+    assert a.path.parent == tmp_path and a.every_s == 300.0
+    assert Plate().checkpoint(obj.spec({"A": 0.5, "k": 0.5})) is None
+
+
+def test_plate_objective_continues_an_interrupted_evaluation(tmp_path):
+    from spanbo.objectives.plate import Plate
+
+    obj = Plate(checkpoint_dir=str(tmp_path / "cp"), t_skip=0.1, t_end=0.25)
+    x = {"A": 1.0, "k": 0.49}
+    cp = obj.checkpoint(obj.spec(x))
+    with pytest.raises(KeyboardInterrupt):
+        run_plate(obj.spec(x), None, _interrupt_after(4), checkpoint=cp)
+    assert cp.path.exists()
+    ev = obj(x)
+    assert ev.status == "ok" and ev.info["resumed_at_step"] >= 4
+    assert not cp.path.exists()
+    whole, _ = run_plate(obj.spec(x), None)
+    assert ev.value == pytest.approx(whole.pf, rel=1e-12)

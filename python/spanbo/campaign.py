@@ -51,8 +51,13 @@ def make_objective(cfg: Config, out: Path | None = None) -> Objective:
     if o.kind == "plate":
         from .objectives.plate import Plate
 
-        cache = str(Path(out).resolve() / "ib-cache") if out is not None else None
-        return Plate.from_config(o, cfg.bounds.tolist(), cache)
+        run = Path(out).resolve() if out is not None else None
+        return Plate.from_config(
+            o,
+            cfg.bounds.tolist(),
+            str(run / "ib-cache") if run else None,
+            str(run / "checkpoints") if run else None,
+        )
     raise ConfigError(f"objective.kind: unknown objective {o.kind!r}")
 
 
@@ -154,7 +159,7 @@ class RunDir:
                 )
             return state
         # a run that stopped before its first state was written left only these behind
-        own = {"config.toml", "run.json", "ib-cache", "figures", "state.json.tmp"}
+        own = {"config.toml", "run.json", "ib-cache", "checkpoints", "figures", "state.json.tmp"}
         if p.exists() and any(f.name not in own for f in p.iterdir()):
             raise ConfigError(f"--out: {p} is not empty and holds no spanbo run")
         p.mkdir(parents=True, exist_ok=True)

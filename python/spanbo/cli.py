@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import math
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -116,11 +118,25 @@ def _run_campaign(cfg, out, quiet: bool, as_json: bool) -> None:
     type=click.Path(file_okay=False),
     help="Run directory (default: runs/<config name>). An existing run there is resumed.",
 )
+@click.option(
+    "--workers",
+    type=click.IntRange(min=1),
+    default=None,
+    help="Override executor.workers (evaluations in flight); may change on resume.",
+)
+@click.option(
+    "--threads",
+    type=click.IntRange(min=0),
+    default=None,
+    help="Override executor.threads (solver threads per evaluation, 0 = cores / workers).",
+)
 @click.option("--quiet", is_flag=True, help="No progress bar or per-evaluation lines.")
 @click.option("--json", "as_json", is_flag=True, help="Last stdout line: the result as JSON.")
 @guarded
-def optimize(config, out, quiet, as_json):
+def optimize(config, out, workers, threads, quiet, as_json):
     """Run the optimisation that CONFIG (TOML) describes; without CONFIG, the default."""
+    from dataclasses import replace
+
     from .config import from_dict, load
     from .defaults import DEFAULT_NAME, default_config
 
@@ -128,6 +144,11 @@ def optimize(config, out, quiet, as_json):
         cfg, name = from_dict(default_config()), DEFAULT_NAME
     else:
         cfg, name = load(config), Path(config).stem
+    ex = cfg.executor
+    ex = replace(ex, workers=ex.workers if workers is None else workers)
+    ex = replace(ex, threads=ex.threads if threads is None else threads)
+    ex.validate("executor")
+    cfg = replace(cfg, executor=ex)
     _run_campaign(cfg, out or Path("runs") / name, quiet, as_json)
 
 
@@ -201,26 +222,51 @@ def _spec_or_exit(**kw):
     return PlateSpec(**kw)
 
 
+@contextlib.contextmanager
+def _sigterm_as_exit():
+    """SIGTERM (a batch scheduler's time limit, ``kill``) raises SystemExit in the main
+    thread, so a long run saves its state before it goes."""
+
+    def handler(signum, frame):
+        raise SystemExit(143)
+
+    try:
+        old = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
 def _solver_progress(quiet: bool, total_hint: int | None = None):
-    """A tqdm bar over time steps (stderr), or nothing."""
+    """A tqdm bar over time steps on stderr (redrawn every 30 s into a log file that is
+    not a terminal), or nothing."""
     if quiet:
         return None, None
     from tqdm import tqdm
 
+    tty = sys.stderr.isatty()
     bar = tqdm(
         total=total_hint,
         unit="step",
         file=sys.stderr,
-        dynamic_ncols=True,
-        leave=False,
-        disable=None,
+        dynamic_ncols=tty,
+        ncols=None if tty else 100,
+        mininterval=0.1 if tty else 30.0,
+        leave=not tty,
     )
 
     def update(done, total, info):
         if bar.total != total:
             bar.total = total
+        if info.get("resumed"):
+            bar.initial = bar.n = done
+            return
         bar.update(done - bar.n)
-        bar.set_postfix(t=f"{info['time']:.2f}", cfl=f"{info['cfl']:.2f}")
+        bar.set_postfix(t=f"{info['time']:.2f}", cfl=f"{info['cfl']:.2f}", refresh=False)
 
     return bar, update
 
@@ -247,7 +293,19 @@ def _solver_progress(quiet: bool, total_hint: int | None = None):
     show_default=True,
     help="Start-up transient left out of the means.",
 )
-@click.option("--out", type=click.Path(file_okay=False), help="Write forces.csv and run.json here.")
+@click.option(
+    "--out",
+    type=click.Path(file_okay=False),
+    help="Write forces.csv and run.json here, and a checkpoint while running: the same "
+    "command with the same --out continues an interrupted run.",
+)
+@click.option(
+    "--checkpoint-every",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=10.0,
+    show_default=True,
+    help="With --out: minutes between checkpoints (also saved on Ctrl-C and SIGTERM).",
+)
 @click.option(
     "--snapshot",
     is_flag=True,
@@ -263,15 +321,41 @@ def _solver_progress(quiet: bool, total_hint: int | None = None):
 @click.option("--json", "as_json", is_flag=True, help="Last stdout line: the result as JSON.")
 @guarded
 def evaluate(
-    amplitude, k, resolution, aoa, re, t_end, t_skip, out, snapshot, cache_dir, quiet, as_json
+    amplitude,
+    k,
+    resolution,
+    aoa,
+    re,
+    t_end,
+    t_skip,
+    out,
+    checkpoint_every,
+    snapshot,
+    cache_dir,
+    quiet,
+    as_json,
 ):
     """One flow simulation of the plate: forces and power factor."""
-    from .solver import default_cache_dir, run_plate, write_outputs, write_snapshot
+    from .solver import (
+        CHECKPOINT_NAME,
+        RunCheckpoint,
+        default_cache_dir,
+        run_plate,
+        write_outputs,
+        write_snapshot,
+    )
 
+    checkpoint = None
     if out:
         outp = Path(out)
-        if outp.exists() and any(outp.iterdir()):
+        if outp.exists() and not outp.is_dir():
+            raise BadInput(f"--out: {outp} is not a directory")
+        held = set()
+        if outp.exists():
+            held = {f.name for f in outp.iterdir() if not f.name.startswith(".")}
+        if held - {CHECKPOINT_NAME}:
             raise BadInput(f"--out: {outp} is not empty")
+        checkpoint = RunCheckpoint(outp / CHECKPOINT_NAME, 60.0 * checkpoint_every)
     spec = _spec_or_exit(
         A=amplitude,
         k=k,
@@ -285,9 +369,21 @@ def evaluate(
     )
     bar, update = _solver_progress(quiet)
     try:
-        res, sim = run_plate(spec, cache_dir or default_cache_dir(), update)
+        with _sigterm_as_exit():
+            res, sim = run_plate(
+                spec, cache_dir or default_cache_dir(), update, checkpoint=checkpoint
+            )
     except ValueError as e:
         raise BadInput(str(e)) from None
+    except (KeyboardInterrupt, SystemExit) as e:
+        if checkpoint is not None and checkpoint.path.exists():
+            click.echo(
+                f"\nstopped; state saved in {checkpoint.path}: "
+                "run the same command again to continue",
+                err=True,
+            )
+            sys.exit(143 if isinstance(e, SystemExit) else 130)
+        raise
     finally:
         if bar is not None:
             bar.close()
@@ -295,6 +391,10 @@ def evaluate(
         write_outputs(Path(out), spec, res)
         if snapshot:
             write_snapshot(Path(out) / "flow.vtk", sim)
+        checkpoint.remove()
+    resumed = res.setup.get("resumed_at_step")
+    if resumed is not None:
+        click.echo(f"continued from the checkpoint at step {resumed}")
     pf = (
         "undefined (" + str(res.summary.get("pf_undefined")) + ")"
         if res.pf is None

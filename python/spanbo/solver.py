@@ -5,7 +5,9 @@ immersed-boundary force systems from an on-disk cache when one matches the
 (grid, body, time step) key (and stores them there otherwise), advances it in chunks
 of about half a second with the GIL released (so Ctrl-C is answered between chunks
 and a progress callback sees every chunk), and returns the period-averaged
-coefficients, the power term and the power factor.
+coefficients, the power term and the power factor. Given a `RunCheckpoint`, it saves
+the run's state every few minutes and when interrupted, and a later `run_plate` of the
+same case continues from there.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 RESOLUTIONS = ("quick", "standard", "fine")
+CHECKPOINT_NAME = "checkpoint.npz"
 
 
 def default_cache_dir() -> Path:
@@ -101,6 +104,96 @@ class FactorCache:
             os.replace(tmp, f)
 
 
+class CheckpointError(ValueError):
+    """A checkpoint that cannot be resumed here: another case, or a damaged file."""
+
+
+def _fsync_dir(path: Path) -> None:
+    try:
+        fd = os.open(path, os.O_RDONLY)
+    except OSError:  # pragma: no cover - platforms without directory fds
+        return
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+class RunCheckpoint:
+    """A part-way plate run on disk (one ``.npz``): the case, the keys of its force
+    systems (grid, body, time step), the fluid state and the force history. Saved
+    atomically (temporary file, fsync, rename), so a crash leaves the previous one."""
+
+    def __init__(self, path: str | Path, every_s: float = 600.0):
+        self.path = Path(path)
+        self.every_s = float(every_s)
+
+    @staticmethod
+    def identity(spec: PlateSpec, keys: list[str]) -> dict:
+        return {"case": asdict(spec), "keys": list(keys)}
+
+    def load(self, spec: PlateSpec, keys: list[str]) -> dict | None:
+        """The saved state if there is one; CheckpointError if it is damaged or
+        belongs to another case."""
+        if not self.path.exists():
+            return None
+        try:
+            with np.load(self.path, allow_pickle=False) as z:
+                data = {k: z[k] for k in z.files}
+            ident = json.loads(str(data.pop("identity")))
+        except (OSError, ValueError, KeyError, EOFError) as e:
+            raise CheckpointError(f"checkpoint {self.path} is damaged ({e}); delete it") from None
+        want = self.identity(spec, keys)
+        if ident != want:
+            diff = sorted(
+                k for k in want["case"] if ident.get("case", {}).get(k) != want["case"][k]
+            )
+            what = ", ".join(diff) if diff else "the grid, body or time step"
+            raise CheckpointError(
+                f"checkpoint {self.path} is of another run (differs in {what}); "
+                "use another --out or delete it"
+            )
+        return data
+
+    def save(self, sim, spec: PlateSpec, keys: list[str], wall_s: float = 0.0) -> None:
+        """Saves the state of ``sim``; ``wall_s`` is the wall time spent on it so far."""
+        cp = dict(sim.checkpoint())
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
+        with open(tmp, "wb") as f:
+            np.savez(
+                f,
+                identity=np.array(json.dumps(self.identity(spec, keys))),
+                s=cp["s"],
+                n_prev=cp["n_prev"],
+                has_prev=np.array(cp["has_prev"]),
+                time=np.array(cp["time"]),
+                step=np.array(cp["step"]),
+                t=cp["t"],
+                force=cp["force"],
+                wall_s=np.array(wall_s),
+            )
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, self.path)
+        _fsync_dir(self.path.parent)
+
+    def remove(self) -> None:
+        self.path.unlink(missing_ok=True)
+
+
+def restore(sim, data: dict) -> None:
+    sim.restore(
+        data["s"],
+        data["n_prev"],
+        bool(data["has_prev"]),
+        float(data["time"]),
+        int(data["step"]),
+        data["t"],
+        data["force"],
+    )
+
+
 @dataclass
 class PlateResult:
     cd: float
@@ -128,31 +221,60 @@ class PlateResult:
 
 
 def run_plate(
-    spec: PlateSpec, cache_dir: str | Path | None = None, progress=None, chunk_seconds: float = 0.5
+    spec: PlateSpec,
+    cache_dir: str | Path | None = None,
+    progress=None,
+    chunk_seconds: float = 0.5,
+    checkpoint: RunCheckpoint | None = None,
 ) -> tuple[PlateResult, object]:
     """Runs one plate simulation to its end time. ``progress(steps_done, total, info)``
-    is called after every chunk. Returns the result and the simulation handle (for
-    snapshots). Raises ValueError for a case the solver does not accept and
+    is called after every chunk. With ``checkpoint``, a saved state of the same case is
+    continued from, the state is saved every ``checkpoint.every_s`` seconds and when
+    the run is interrupted (KeyboardInterrupt, SystemExit), and the file is left for
+    the caller to remove once the results are safe. Returns the result and the
+    simulation handle (for snapshots). Raises ValueError for a case the solver does not
+    accept (CheckpointError for a checkpoint it cannot continue) and
     ``spanbo._solver.SolverError`` when the run blows up."""
     from ._solver import PlateSimulation
 
     t0 = time.time()
     cache = FactorCache(cache_dir)
-    factors = cache.load(PlateSimulation.keys(**spec.kwargs())) if cache.path else []
+    keys = PlateSimulation.keys(**spec.kwargs())
+    saved = checkpoint.load(spec, keys) if checkpoint is not None else None
+    factors = cache.load(keys) if cache.path else []
     sim = PlateSimulation(**spec.run_kwargs(), factors=factors or None)
     setup = dict(sim.setup_info())
     if not setup["from_cache"]:
         cache.save(sim.factors())
+    if saved is not None:
+        try:
+            restore(sim, saved)
+        except ValueError as e:
+            raise CheckpointError(f"checkpoint {checkpoint.path}: {e}") from None
+        setup["resumed_at_step"] = int(sim.steps)
+        setup["wall_s_before"] = float(saved.get("wall_s", 0.0))
+        if progress is not None:
+            progress(sim.steps, sim.total_steps, {"time": sim.time, "resumed": True})
+    before = setup.get("wall_s_before", 0.0)
     setup_s = time.time() - t0
     chunk = 2
     total = sim.total_steps
-    while sim.remaining > 0:
-        c0 = time.time()
-        info = sim.advance(chunk)
-        spent = time.time() - c0
-        if progress is not None:
-            progress(sim.steps, total, info)
-        chunk = int(max(1, min(500, chunk * chunk_seconds / max(spent, 1e-3))))
+    last_save = time.time()
+    try:
+        while sim.remaining > 0:
+            c0 = time.time()
+            info = sim.advance(chunk)
+            spent = time.time() - c0
+            if progress is not None:
+                progress(sim.steps, total, info)
+            chunk = int(max(1, min(500, chunk * chunk_seconds / max(spent, 1e-3))))
+            if checkpoint is not None and time.time() - last_save >= checkpoint.every_s:
+                checkpoint.save(sim, spec, keys, before + time.time() - t0)
+                last_save = time.time()
+    except (KeyboardInterrupt, SystemExit):
+        if checkpoint is not None and sim.steps > 0:
+            checkpoint.save(sim, spec, keys, before + time.time() - t0)
+        raise
     s = dict(sim.summary())
     hist = {k: np.asarray(v) for k, v in sim.history().items()}
     res = PlateResult(
@@ -163,7 +285,7 @@ def run_plate(
         pf=s["pf"],
         steps=int(sim.steps),
         dt=float(sim.dt),
-        wall_s=time.time() - t0,
+        wall_s=before + time.time() - t0,
         setup_s=setup_s,
         from_cache=bool(setup["from_cache"]),
         cells=int(setup["n_cells"]),

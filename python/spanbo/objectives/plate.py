@@ -20,7 +20,13 @@ class Plate(Objective):
         cache_dir: str | None = None,
         bounds=None,
         t_end: float | None = None,
+        checkpoint_dir: str | None = None,
+        checkpoint_every_s: float = 300.0,
+        t_skip: float = 10.0,
     ):
+        self.t_skip = t_skip
+        self.checkpoint_dir = checkpoint_dir
+        self.checkpoint_every_s = checkpoint_every_s
         self.resolution = resolution
         self.aoa = aoa
         self.re = re
@@ -32,8 +38,18 @@ class Plate(Objective):
         self.design_k_max = max(1.0, float(b[1][1]))
 
     @classmethod
-    def from_config(cls, o, bounds=None, cache_dir: str | None = None) -> Plate:
-        return cls(o.resolution, o.aoa, o.re, o.periods, o.cache_dir or cache_dir, bounds)
+    def from_config(
+        cls, o, bounds=None, cache_dir: str | None = None, checkpoint_dir: str | None = None
+    ) -> Plate:
+        return cls(
+            o.resolution,
+            o.aoa,
+            o.re,
+            o.periods,
+            o.cache_dir or cache_dir,
+            bounds,
+            checkpoint_dir=checkpoint_dir,
+        )
 
     def set_threads(self, n: int) -> None:
         import os
@@ -53,18 +69,46 @@ class Plate(Objective):
             design_a_max=self.design_a_max,
             design_k_max=self.design_k_max,
             periods=self.periods,
+            t_skip=self.t_skip,
             t_end=self.t_end,
         )
 
+    def checkpoint(self, spec):
+        """Where a run of ``spec`` keeps its state while it runs (None: nowhere), so an
+        evaluation re-run after a crash continues instead of starting over."""
+        if self.checkpoint_dir is None:
+            return None
+        import hashlib
+        import json
+        from dataclasses import asdict
+
+        from ..solver import RunCheckpoint
+
+        digest = hashlib.sha256(json.dumps(asdict(spec), sort_keys=True).encode()).hexdigest()
+        path = f"{self.checkpoint_dir}/{digest[:20]}.npz"
+        return RunCheckpoint(path, self.checkpoint_every_s)
+
     def __call__(self, x) -> Evaluation:
         from .._solver import SolverError
-        from ..solver import run_plate
+        from ..solver import CheckpointError, run_plate
 
+        spec = self.spec(x)
+        cp = self.checkpoint(spec)
         try:
-            res, _ = run_plate(self.spec(x), self.cache_dir)
+            try:
+                res, _ = run_plate(spec, self.cache_dir, checkpoint=cp)
+            except CheckpointError:
+                cp.remove()  # damaged, or of an older solver: start over
+                res, _ = run_plate(spec, self.cache_dir, checkpoint=cp)
         except (SolverError, ValueError) as e:
+            if cp is not None:
+                cp.remove()
             return Evaluation.failed(f"{type(e).__name__}: {e}")
+        if cp is not None:
+            cp.remove()
         info = {k: v for k, v in res.scalars().items() if k not in ("pf",)}
+        if "resumed_at_step" in res.setup:
+            info["resumed_at_step"] = res.setup["resumed_at_step"]
         if res.pf is None:
             return Evaluation.failed(
                 f"power factor undefined: {res.summary.get('pf_undefined')}", **info

@@ -26,7 +26,7 @@ use crate::ib::{
 };
 use crate::params::{cfl_dt, design_space_dt, DomainParams, FluidParams, FreeStream, Resolution};
 use crate::scheme::SchemeKind;
-use crate::simulation::{Simulation, StepInfo};
+use crate::simulation::{FluidState, Simulation, StepInfo};
 
 /// The coarsest uniform spacing the plate accepts: ten cells per chord.
 pub const H_MAX: f64 = 0.1;
@@ -259,6 +259,8 @@ pub enum CaseError {
     Forces(ForceError),
     /// A cached force-system factor does not fit this run.
     Cache(String),
+    /// A checkpoint does not fit this run.
+    Checkpoint(String),
 }
 
 impl fmt::Display for CaseError {
@@ -270,6 +272,7 @@ impl fmt::Display for CaseError {
             CaseError::Body(e) => write!(f, "body: {e}"),
             CaseError::Forces(e) => write!(f, "forces: {e}"),
             CaseError::Cache(s) => write!(f, "cached factor: {s}"),
+            CaseError::Checkpoint(s) => write!(f, "checkpoint: {s}"),
         }
     }
 }
@@ -325,6 +328,16 @@ pub struct PlateRun {
 
 /// A cached force-system factor: its key (hex) and flat data.
 pub type Factor = (String, Vec<f64>);
+
+/// A run part-way: the fluid state and the force history so far. Restored into a
+/// fresh [`PlateRun`] of the same case, it continues exactly where this one was.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Checkpoint {
+    pub fluid: FluidState,
+    /// Times and body forces of the steps taken (one sample per step).
+    pub t: Vec<f64>,
+    pub force: Vec<[f64; 3]>,
+}
 
 impl PlateRun {
     /// Sets up a run. `cached` holds factors of earlier runs (matched by key; others are
@@ -433,6 +446,59 @@ impl PlateRun {
             });
         }
         Ok(self.sim.advance(n)?)
+    }
+
+    /// The state to continue this run from later (see [`PlateRun::restore`]).
+    pub fn checkpoint(&self) -> Checkpoint {
+        let r = self.record.lock().expect("force record poisoned");
+        Checkpoint {
+            fluid: self.sim.state(),
+            t: r.t.clone(),
+            force: r.force.clone(),
+        }
+    }
+
+    /// Continues from a checkpoint of a run of the same case. The caller matches the
+    /// case; this checks what the state itself can show: its shapes, one force sample
+    /// per step, and times on this run's step grid before its end.
+    pub fn restore(&mut self, cp: &Checkpoint) -> Result<(), CaseError> {
+        let bad = |s: String| Err(CaseError::Checkpoint(s));
+        let n = cp.fluid.step;
+        if cp.t.len() as u64 != n || cp.force.len() as u64 != n {
+            return bad(format!(
+                "{} steps but {} force samples",
+                n,
+                cp.t.len().min(cp.force.len())
+            ));
+        }
+        if n > self.setup.total_steps {
+            return bad(format!(
+                "{n} steps, more than this run's {}",
+                self.setup.total_steps
+            ));
+        }
+        let dt = self.setup.dt;
+        let expected = n as f64 * dt;
+        if (cp.fluid.time - expected).abs() > 1e-6 * dt.max(expected) {
+            return bad(format!(
+                "t = {} after {n} steps of dt = {dt}: a different time step",
+                cp.fluid.time
+            ));
+        }
+        self.sim.restore(&cp.fluid).map_err(|e| match e {
+            SolverError::ShapeMismatch {
+                what,
+                expected,
+                got,
+            } => CaseError::Checkpoint(format!(
+                "{what} has {got} values, this grid {expected}: a different grid"
+            )),
+            e => CaseError::Solver(e),
+        })?;
+        let mut r = self.record.lock().expect("force record poisoned");
+        r.t.clone_from(&cp.t);
+        r.force.clone_from(&cp.force);
+        Ok(())
     }
 
     /// Times and `[C_D, C_L, C_S]` histories so far.

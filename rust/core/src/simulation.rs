@@ -37,7 +37,7 @@
 
 #![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
 
-use crate::error::{check_len, SolverError};
+use crate::error::{check_len, require, SolverError};
 use crate::fdm::{FdmParams, FdmSolver, FdmWorkspace, KCoef, SolveInfo};
 use crate::fluid::{self, BodyForce, ConvectionWork, Fringe};
 use crate::grid::Grid;
@@ -89,6 +89,17 @@ pub struct StepInfo {
     pub cfl: f64,
     /// Flops of the elliptic solves of the fluid (the forcing system's not included).
     pub solve_flops: f64,
+}
+
+/// The evolving part of a [`Simulation`]: the stream function, the previous step's
+/// explicit terms (for multistep schemes), the time and the step count.
+#[derive(Clone, Debug, PartialEq)]
+pub struct FluidState {
+    pub s: Vec<f64>,
+    pub n_prev: Vec<f64>,
+    pub has_prev: bool,
+    pub time: f64,
+    pub step: u64,
 }
 
 /// The fluid state and everything needed to advance it.
@@ -221,6 +232,43 @@ impl Simulation {
         self.time = time;
         self.has_prev = false;
         self.step = 0;
+        Ok(())
+    }
+
+    /// Everything a restart needs: with it, [`Simulation::restore`] on a simulation of
+    /// the same grid and parameters continues exactly as this one would.
+    pub fn state(&self) -> FluidState {
+        FluidState {
+            s: self.s.clone(),
+            n_prev: self.n_prev.clone(),
+            has_prev: self.has_prev,
+            time: self.time,
+            step: self.step,
+        }
+    }
+
+    /// Restores a [`FluidState`] taken from a simulation of the same grid and parameters.
+    pub fn restore(&mut self, state: &FluidState) -> Result<(), SolverError> {
+        check_len("stream function", self.s.len(), state.s.len())?;
+        check_len("convection history", self.n_prev.len(), state.n_prev.len())?;
+        require(
+            state.time.is_finite() && state.time >= 0.0,
+            "time",
+            state.time,
+            "must be finite and non-negative",
+        )?;
+        if !fluid::all_finite(&state.s) || !fluid::all_finite(&state.n_prev) {
+            return Err(SolverError::NonFinite {
+                field: "restored state",
+                step: state.step,
+                time: state.time,
+            });
+        }
+        self.s.copy_from_slice(&state.s);
+        self.n_prev.copy_from_slice(&state.n_prev);
+        self.has_prev = state.has_prev;
+        self.time = state.time;
+        self.step = state.step;
         Ok(())
     }
 

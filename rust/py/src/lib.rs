@@ -12,9 +12,10 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use std::sync::Mutex;
 
-use spanbo_core::case::{CaseError, Factor, PlateCase, PlateRun};
+use spanbo_core::case::{CaseError, Checkpoint, Factor, PlateCase, PlateRun};
 use spanbo_core::forces::PowerFactor;
 use spanbo_core::params::Resolution;
+use spanbo_core::simulation::FluidState;
 
 create_exception!(
     _solver,
@@ -25,7 +26,9 @@ create_exception!(
 
 fn to_py(e: CaseError) -> PyErr {
     match e {
-        CaseError::BadCase { .. } => PyValueError::new_err(e.to_string()),
+        CaseError::BadCase { .. } | CaseError::Checkpoint(_) => {
+            PyValueError::new_err(e.to_string())
+        }
         other => SolverError::new_err(other.to_string()),
     }
 }
@@ -287,6 +290,58 @@ impl PlateSimulation {
             .iter()
             .map(|(k, v)| (k.clone(), PyArray1::from_slice(py, v)))
             .collect())
+    }
+
+    /// The state to continue from later: a dict of `s`, `n_prev` (numpy arrays),
+    /// `has_prev`, `time`, `step`, and the force history so far as `t` (n) and `force`
+    /// (n x 3, flat).
+    fn checkpoint<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let cp = self.lock().checkpoint();
+        let d = PyDict::new(py);
+        d.set_item("s", PyArray1::from_vec(py, cp.fluid.s))?;
+        d.set_item("n_prev", PyArray1::from_vec(py, cp.fluid.n_prev))?;
+        d.set_item("has_prev", cp.fluid.has_prev)?;
+        d.set_item("time", cp.fluid.time)?;
+        d.set_item("step", cp.fluid.step)?;
+        d.set_item("t", PyArray1::from_vec(py, cp.t))?;
+        let flat: Vec<f64> = cp.force.iter().flatten().copied().collect();
+        d.set_item("force", PyArray1::from_vec(py, flat))?;
+        Ok(d)
+    }
+
+    /// Continues from what `checkpoint()` returned for a run of the same case (the
+    /// caller matches the case). Raises ValueError when the state cannot belong to this
+    /// run (another grid or time step, a force history of the wrong length).
+    #[allow(clippy::too_many_arguments)]
+    fn restore(
+        &mut self,
+        s: PyReadonlyArray1<'_, f64>,
+        n_prev: PyReadonlyArray1<'_, f64>,
+        has_prev: bool,
+        time: f64,
+        step: u64,
+        t: PyReadonlyArray1<'_, f64>,
+        force: PyReadonlyArray1<'_, f64>,
+    ) -> PyResult<()> {
+        let force = force.as_slice()?;
+        if force.len() % 3 != 0 {
+            return Err(PyValueError::new_err(format!(
+                "checkpoint: force has {} values, not a multiple of 3",
+                force.len()
+            )));
+        }
+        let cp = Checkpoint {
+            fluid: FluidState {
+                s: s.as_slice()?.to_vec(),
+                n_prev: n_prev.as_slice()?.to_vec(),
+                has_prev,
+                time,
+                step,
+            },
+            t: t.as_slice()?.to_vec(),
+            force: force.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect(),
+        };
+        self.lock().restore(&cp).map_err(to_py)
     }
 
     /// `max |D u|` over the cells: zero to round-off.
