@@ -2,12 +2,10 @@
 
 from __future__ import annotations
 
-import contextlib
 import functools
 import json
 import math
 import os
-import signal
 import sys
 from pathlib import Path
 
@@ -222,25 +220,6 @@ def _spec_or_exit(**kw):
     return PlateSpec(**kw)
 
 
-@contextlib.contextmanager
-def _sigterm_as_exit():
-    """SIGTERM (a batch scheduler's time limit, ``kill``) raises SystemExit in the main
-    thread, so a long run saves its state before it goes."""
-
-    def handler(signum, frame):
-        raise SystemExit(143)
-
-    try:
-        old = signal.signal(signal.SIGTERM, handler)
-    except ValueError:  # not the main thread
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
-
-
 def _solver_progress(quiet: bool, total_hint: int | None = None):
     """A tqdm bar over time steps on stderr (redrawn every 30 s into a log file that is
     not a terminal), or nothing."""
@@ -341,6 +320,7 @@ def evaluate(
         RunCheckpoint,
         default_cache_dir,
         run_plate,
+        sigterm_as_exit,
         write_outputs,
         write_snapshot,
     )
@@ -369,7 +349,7 @@ def evaluate(
     )
     bar, update = _solver_progress(quiet)
     try:
-        with _sigterm_as_exit():
+        with sigterm_as_exit():
             res, sim = run_plate(
                 spec, cache_dir or default_cache_dir(), update, checkpoint=checkpoint
             )

@@ -12,8 +12,10 @@ same case continues from there.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import signal
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -102,6 +104,25 @@ class FactorCache:
             tmp = self.path / f".{k}.{os.getpid()}.tmp.npy"
             np.save(tmp, np.asarray(arr))
             os.replace(tmp, f)
+
+
+@contextlib.contextmanager
+def sigterm_as_exit():
+    """SIGTERM (a batch scheduler's time limit, ``kill``) raises SystemExit in the main
+    thread, so a long run saves its state before it goes."""
+
+    def handler(signum, frame):
+        raise SystemExit(143)
+
+    try:
+        old = signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
 
 
 class CheckpointError(ValueError):

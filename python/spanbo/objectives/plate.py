@@ -90,16 +90,17 @@ class Plate(Objective):
 
     def __call__(self, x) -> Evaluation:
         from .._solver import SolverError
-        from ..solver import CheckpointError, run_plate
+        from ..solver import CheckpointError, run_plate, sigterm_as_exit
 
         spec = self.spec(x)
         cp = self.checkpoint(spec)
         try:
-            try:
-                res, _ = run_plate(spec, self.cache_dir, checkpoint=cp)
-            except CheckpointError:
-                cp.remove()  # damaged, or of an older solver: start over
-                res, _ = run_plate(spec, self.cache_dir, checkpoint=cp)
+            with sigterm_as_exit():
+                try:
+                    res, _ = run_plate(spec, self.cache_dir, checkpoint=cp)
+                except CheckpointError:
+                    cp.remove()  # damaged, or of an older solver: start over
+                    res, _ = run_plate(spec, self.cache_dir, checkpoint=cp)
         except (SolverError, ValueError) as e:
             if cp is not None:
                 cp.remove()
