@@ -99,6 +99,11 @@ def test_evaluate_cli_json_outputs_and_snapshot(tmp_path):
     assert (out / "flow.vtk").read_bytes().startswith(b"# vtk DataFile")
     meta = json.loads((out / "run.json").read_text())
     assert meta["case"]["A"] == 0.8
+    assert (out / "forces.png").stat().st_size > 10_000
+    both = _cli("plot", out, out)
+    assert both.returncode == 2 and "--out" in both.stderr
+    cmp = _cli("plot", out, out, "--out", tmp_path / "cmp.png")
+    assert cmp.returncode == 0 and (tmp_path / "cmp.png").stat().st_size > 10_000
 
 
 @pytest.mark.parametrize(

@@ -186,16 +186,35 @@ def test_function(name, seed, initial, iterations, margin_units, out, quiet, as_
 
 
 @main.command()
-@click.argument("run_dir", type=click.Path(file_okay=False))
+@click.argument("dirs", nargs=-1, required=True, type=click.Path(file_okay=False))
+@click.option(
+    "--out",
+    type=click.Path(dir_okay=False),
+    default=None,
+    help="Evaluation directories: the figure file (default DIR/forces.png for one).",
+)
 @guarded
-def plot(run_dir):
-    """(Re)draw the figures of a run directory from its history."""
+def plot(dirs, out):
+    """(Re)draw the figures of a run directory from its history; or, for `spanbo
+    evaluate --out` directories, their force histories in one figure."""
+    from .plots import force_histories, is_evaluation_dir
+
+    if all(is_evaluation_dir(Path(d)) for d in dirs):
+        if out is None and len(dirs) > 1:
+            raise BadInput("--out: give the figure file when comparing several runs")
+        target = Path(out) if out else Path(dirs[0]) / "forces.png"
+        if out and target.exists():
+            raise BadInput(f"--out: {target} exists")
+        click.echo(str(force_histories([Path(d) for d in dirs], target)))
+        return
+    if len(dirs) > 1:
+        raise BadInput("plot: several directories only for `spanbo evaluate` runs")
     from .campaign import load_run
     from .plots import plot_run
 
-    load_run(run_dir)
+    load_run(dirs[0])
     _limit_blas_threads()
-    for p in plot_run(Path(run_dir)):
+    for p in plot_run(Path(dirs[0])):
         click.echo(str(p))
 
 
@@ -369,6 +388,9 @@ def evaluate(
             bar.close()
     if out:
         write_outputs(Path(out), spec, res)
+        from .plots import force_histories
+
+        force_histories([Path(out)], Path(out) / "forces.png")
         if snapshot:
             write_snapshot(Path(out) / "flow.vtk", sim)
         checkpoint.remove()

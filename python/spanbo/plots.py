@@ -245,3 +245,54 @@ def plot_run(path: Path) -> list[Path]:
         if extra:
             paths.append(extra)
     return paths
+
+
+def is_evaluation_dir(path: Path) -> bool:
+    """A `spanbo evaluate --out` directory (forces.csv and run.json, no history)."""
+    path = Path(path)
+    return (path / "forces.csv").exists() and (path / "run.json").exists()
+
+
+def force_histories(dirs: list[Path], out: Path) -> Path:
+    """C_D, C_L and C_S against t of one or several `spanbo evaluate` runs, the
+    averaging window of each shaded, the legend giving the case and its PF."""
+    import json
+
+    fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.5), sharex=True)
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+    for i, d in enumerate(dirs):
+        d = Path(d)
+        meta = json.loads((d / "run.json").read_text())
+        f = np.loadtxt(d / "forces.csv", delimiter=",", skiprows=1, ndmin=2)
+        case, res, summ = meta["case"], meta["result"], meta.get("summary", {})
+        pf = res.get("pf")
+        label = (
+            f"{case['resolution']} (h = {meta.get('setup', {}).get('h', '?')}), "
+            f"A = {case['A']:g}, k = {case['k']:g}: PF = "
+            + ("undefined" if pf is None else f"{pf:.4f}")
+        )
+        color = f"C{i}"
+        # the impulsive start's spike is left off the scale
+        late = f[:, 0] >= min(1.0, 0.5 * f[-1, 0])
+        if late.any():
+            lo = np.minimum(lo, f[late, 1:4].min(axis=0))
+            hi = np.maximum(hi, f[late, 1:4].max(axis=0))
+        for ax, col in zip(axes, (1, 2, 3), strict=True):
+            ax.plot(f[:, 0], f[:, col], color=color, lw=0.9, label=label if col == 1 else None)
+            if "t0" in summ and "t1" in summ:
+                ax.axvspan(summ["t0"], summ["t1"], color=color, alpha=0.06)
+    for j, (ax, name) in enumerate(zip(axes, ("$C_D$", "$C_L$", "$C_S$"), strict=True)):
+        if np.isfinite(lo[j]) and hi[j] > lo[j]:
+            pad = 0.1 * (hi[j] - lo[j])
+            ax.set_ylim(lo[j] - pad, hi[j] + pad)
+        ax.set_ylabel(name)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("t (chords / U)")
+    axes[0].legend(fontsize=7, loc="best")
+    axes[0].set_title("force coefficients (shaded: the averaging window)", fontsize=9)
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=DPI)
+    plt.close(fig)
+    return out
