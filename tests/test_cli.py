@@ -143,6 +143,14 @@ def test_workers_override_is_recorded_and_may_change_on_resume(tmp_path):
     assert p.returncode == 2 and "--workers" in p.stderr
     spanbo("optimize", cfg, "--out", out, "--workers", 1, "--quiet", check=True)
     assert tomllib.loads((out / "config.toml").read_text())["executor"]["workers"] == 1
+    # a report names what is still in flight
+    state = json.loads((out / "state.json").read_text())
+    state["pending"] = [{"id": 5, "phase": "bo", "iteration": 2, "x": [0.25, -0.5]}]
+    (out / "state.json").write_text(json.dumps(state))
+    r = spanbo("report", out, "--json", check=True)
+    assert "5 of 5 evaluations" in r.stdout
+    assert "in flight: evaluation 5 (bo) at x1 = 0.25, x2 = -0.5" in r.stdout
+    assert json.loads(r.stdout.strip().splitlines()[-1])["in_flight"][0]["id"] == 5
 
 
 def test_missing_config_and_unknown_function_exit_2(tmp_path):

@@ -151,6 +151,9 @@ def test_an_interrupted_run_continues_from_its_checkpoint(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         run_plate(spec, tmp_path / "cache", _interrupt_after(5), checkpoint=cp)
     assert cp.path.exists()
+    prog = cp.progress()
+    assert prog["step"] >= 5 and prog["total_steps"] == whole.steps and prog["age_s"] >= 0
+    assert prog["time"] == pytest.approx(prog["step"] * whole.dt)
     seen = []
     res, _ = run_plate(spec, tmp_path / "cache", lambda d, t, i: seen.append(d), checkpoint=cp)
     at = res.setup["resumed_at_step"]

@@ -28,6 +28,21 @@ def fit_history_gp(cfg, x, y, n_obs: int | None = None) -> GaussianProcess:
     )
 
 
+def _progress_of(cfg, path: Path, pending: list[dict]) -> list[dict | None]:
+    """The saved progress of in-flight plate evaluations (None where there is none)."""
+    if cfg.objective.kind != "plate" or not pending:
+        return [None] * len(pending)
+    from .campaign import make_objective
+
+    obj = make_objective(cfg, path)
+    out = []
+    for p in pending:
+        x = dict(zip(cfg.names, p["x"], strict=True))
+        cp = obj.checkpoint(obj.spec(x))
+        out.append(cp.progress() if cp is not None else None)
+    return out
+
+
 def report_run(path: Path) -> tuple[str, dict]:
     cfg, rows, _state = load_run(path)
     names = cfg.names
@@ -55,7 +70,27 @@ def report_run(path: Path) -> tuple[str, dict]:
         lines.append(f"best evaluated: {y[i]:.6g} at {bx} (evaluation {ids[i]})")
         sx = ", ".join(f"{n} = {v:.4g}" for n, v in summary["predicted_x"].items())
         lines.append(f"surrogate optimum: {pm:.6g} +/- {ps:.2g} at {sx}")
-    lines.append(f"{summary['evaluations']} evaluations, {summary['failed']} failed")
+    planned = cfg.design.initial + cfg.optimizer.iterations
+    if cfg.optimizer.max_evaluations:
+        planned = min(planned, cfg.optimizer.max_evaluations)
+    summary["planned"] = planned
+    lines.append(f"{summary['evaluations']} of {planned} evaluations, {summary['failed']} failed")
+    pending = _state.get("pending", [])
+    summary["in_flight"] = [
+        dict(id=p["id"], x=dict(zip(names, p["x"], strict=True))) for p in pending
+    ]
+    progress = _progress_of(cfg, path, pending)
+    for p, prog in zip(pending, progress, strict=True):
+        px = ", ".join(f"{n} = {v:.4g}" for n, v in zip(names, p["x"], strict=True))
+        line = f"in flight: evaluation {p['id']} ({p['phase']}) at {px}"
+        if prog is not None:
+            line += (
+                f": step {prog['step']}"
+                + (f" of {prog['total_steps']}" if "total_steps" in prog else "")
+                + f" (t = {prog['time']:.2f}) at its last checkpoint, "
+                f"{prog['age_s'] / 60:.0f} min ago"
+            )
+        lines.append(line)
     lines.append("")
     head = (
         f"{'id':>4} {'phase':>7} {'it':>3} "

@@ -193,6 +193,7 @@ class RunCheckpoint:
                 t=cp["t"],
                 force=cp["force"],
                 wall_s=np.array(wall_s),
+                total_steps=np.array(sim.total_steps),
             )
             f.flush()
             os.fsync(f.fileno())
@@ -201,6 +202,19 @@ class RunCheckpoint:
 
     def remove(self) -> None:
         self.path.unlink(missing_ok=True)
+
+    def progress(self) -> dict | None:
+        """Steps done and in all, simulated time and the file's age (s), read from the
+        saved state without loading it; None without a readable checkpoint."""
+        try:
+            with np.load(self.path, allow_pickle=False) as z:
+                out = {"step": int(z["step"]), "time": float(z["time"])}
+                if "total_steps" in z.files:
+                    out["total_steps"] = int(z["total_steps"])
+            out["age_s"] = time.time() - self.path.stat().st_mtime
+        except (OSError, ValueError, KeyError, EOFError):
+            return None
+        return out
 
 
 def restore(sim, data: dict) -> None:
