@@ -135,9 +135,11 @@ def test_workers_override_is_recorded_and_may_change_on_resume(tmp_path):
         "[design]\ninitial = 4\n[optimizer]\niterations = 1\n",
     )
     out = tmp_path / "run"
-    spanbo("optimize", cfg, "--out", out, "--workers", 2, "--quiet", check=True)
+    spanbo("optimize", cfg, "--out", out, "--workers", 2, "--max-evaluations", 4, check=True)
     resolved = tomllib.loads((out / "config.toml").read_text())
     assert resolved["executor"]["workers"] == 2
+    assert [r["phase"] for r in _rows(out)] == ["initial"] * 4
+    spanbo("optimize", cfg, "--out", out, "--workers", 2, "--quiet", check=True)
     assert len(_rows(out)) == 5
     p = spanbo("optimize", cfg, "--out", out, "--workers", 0)
     assert p.returncode == 2 and "--workers" in p.stderr

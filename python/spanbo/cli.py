@@ -128,10 +128,17 @@ def _run_campaign(cfg, out, quiet: bool, as_json: bool) -> None:
     default=None,
     help="Override executor.threads (solver threads per evaluation, 0 = cores / workers).",
 )
+@click.option(
+    "--max-evaluations",
+    type=click.IntRange(min=0),
+    default=None,
+    help="Override optimizer.max_evaluations (0 = no limit): stop this session after "
+    "that many evaluations in all, for example to run the initial design wider.",
+)
 @click.option("--quiet", is_flag=True, help="No progress bar or per-evaluation lines.")
 @click.option("--json", "as_json", is_flag=True, help="Last stdout line: the result as JSON.")
 @guarded
-def optimize(config, out, workers, threads, quiet, as_json):
+def optimize(config, out, workers, threads, max_evaluations, quiet, as_json):
     """Run the optimisation that CONFIG (TOML) describes; without CONFIG, the default."""
     from dataclasses import replace
 
@@ -147,6 +154,8 @@ def optimize(config, out, workers, threads, quiet, as_json):
     ex = replace(ex, threads=ex.threads if threads is None else threads)
     ex.validate("executor")
     cfg = replace(cfg, executor=ex)
+    if max_evaluations is not None:
+        cfg = replace(cfg, optimizer=replace(cfg.optimizer, max_evaluations=max_evaluations))
     _run_campaign(cfg, out or Path("runs") / name, quiet, as_json)
 
 
