@@ -88,6 +88,10 @@ def test_optimize_writes_history_config_and_figures(tmp_path):
     r = spanbo("report", out, "--json", check=True)
     summary = json.loads(r.stdout.strip().splitlines()[-1])
     assert summary["evaluations"] == 35 and summary["best_value"] > 0.19
+    (out / "figures" / "history.png").unlink()
+    redrawn = spanbo("plot", out, check=True).stdout.split()
+    assert str(out / "figures" / "history.png") in redrawn
+    assert (out / "figures" / "history.png").stat().st_size > 10_000
     # a second run on the finished directory resumes, repeats nothing and ends the same
     again = spanbo("optimize", ROOT / "configs" / "cosine.toml", "--out", out, check=True)
     assert _rows(out) == rows
