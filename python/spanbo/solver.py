@@ -274,7 +274,7 @@ def run_plate(
 
     t0 = time.time()
     cache = FactorCache(cache_dir)
-    keys = PlateSimulation.keys(**spec.kwargs())
+    keys = PlateSimulation.keys(**spec.kwargs()) if cache.path or checkpoint else []
     saved = checkpoint.load(spec, keys) if checkpoint is not None else None
     factors = cache.load(keys) if cache.path else []
     sim = PlateSimulation(**spec.run_kwargs(), factors=factors or None)
