@@ -14,7 +14,6 @@ evaluations that were in flight are run again, the hedge and the random streams 
 from __future__ import annotations
 
 import json
-import os
 import platform
 import socket
 import sys
@@ -28,6 +27,7 @@ import numpy as np
 
 from . import __version__
 from .config import Config, ConfigError, incompatibilities, to_toml
+from .durable import is_temporary, write_atomic
 from .history import History, as_float, columns, read_rows
 from .loop import Optimizer, Proposal
 from .objectives import ANALYTIC, Command, Evaluation, Objective
@@ -78,17 +78,7 @@ def _now() -> str:
 
 
 def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    with open(tmp, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-    dfd = os.open(path.parent, os.O_RDONLY)
-    try:
-        os.fsync(dfd)
-    finally:
-        os.close(dfd)
+    write_atomic(path, lambda f: f.write(text))
 
 
 def versions() -> dict[str, str]:
@@ -159,8 +149,8 @@ class RunDir:
                 )
             return state
         # a run that stopped before its first state was written left only these behind
-        own = {"config.toml", "run.json", "ib-cache", "checkpoints", "figures", "state.json.tmp"}
-        if p.exists() and any(f.name not in own for f in p.iterdir()):
+        own = {"config.toml", "run.json", "ib-cache", "checkpoints", "figures"}
+        if p.exists() and any(f.name not in own and not is_temporary(f.name) for f in p.iterdir()):
             raise ConfigError(f"--out: {p} is not empty and holds no spanbo run")
         p.mkdir(parents=True, exist_ok=True)
         return None
@@ -238,10 +228,7 @@ class Campaign:
         return None
 
     def total(self) -> int:
-        n = self.cfg.design.initial + self.cfg.optimizer.iterations
-        if self.cfg.optimizer.max_evaluations:
-            n = min(n, self.cfg.optimizer.max_evaluations)
-        return n
+        return self.cfg.planned_evaluations
 
     def _row(self, p: Proposal, ev: Evaluation, started: str) -> dict:
         row = {

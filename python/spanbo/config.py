@@ -187,6 +187,14 @@ class Config:
 
         return np.array([[v[1], v[2]] for v in self.variables], dtype=float)
 
+    @property
+    def planned_evaluations(self) -> int:
+        """The initial design plus the iterations, capped by max_evaluations."""
+        n = self.design.initial + self.optimizer.iterations
+        if self.optimizer.max_evaluations:
+            n = min(n, self.optimizer.max_evaluations)
+        return n
+
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["variables"] = {n: [lo, hi] for n, lo, hi in self.variables}

@@ -70,10 +70,7 @@ def report_run(path: Path) -> tuple[str, dict]:
         lines.append(f"best evaluated: {y[i]:.6g} at {bx} (evaluation {ids[i]})")
         sx = ", ".join(f"{n} = {v:.4g}" for n, v in summary["predicted_x"].items())
         lines.append(f"surrogate optimum: {pm:.6g} +/- {ps:.2g} at {sx}")
-    planned = cfg.design.initial + cfg.optimizer.iterations
-    if cfg.optimizer.max_evaluations:
-        planned = min(planned, cfg.optimizer.max_evaluations)
-    summary["planned"] = planned
+    planned = summary["planned"] = cfg.planned_evaluations
     lines.append(f"{summary['evaluations']} of {planned} evaluations, {summary['failed']} failed")
     pending = _state.get("pending", [])
     summary["in_flight"] = [

@@ -22,6 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .durable import write_atomic
+
 RESOLUTIONS = ("quick", "standard", "fine")
 CHECKPOINT_NAME = "checkpoint.npz"
 
@@ -99,11 +101,8 @@ class FactorCache:
         self.path.mkdir(parents=True, exist_ok=True)
         for k, arr in factors:
             f = self.path / f"{k}.npy"
-            if f.exists():
-                continue
-            tmp = self.path / f".{k}.{os.getpid()}.tmp.npy"
-            np.save(tmp, np.asarray(arr))
-            os.replace(tmp, f)
+            if not f.exists():
+                write_atomic(f, lambda fh, a=arr: np.save(fh, np.asarray(a)), binary=True)
 
 
 @contextlib.contextmanager
@@ -127,17 +126,6 @@ def sigterm_as_exit():
 
 class CheckpointError(ValueError):
     """A checkpoint that cannot be resumed here: another case, or a damaged file."""
-
-
-def _fsync_dir(path: Path) -> None:
-    try:
-        fd = os.open(path, os.O_RDONLY)
-    except OSError:  # pragma: no cover - platforms without directory fds
-        return
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 class RunCheckpoint:
@@ -180,25 +168,13 @@ class RunCheckpoint:
         """Saves the state of ``sim``; ``wall_s`` is the wall time spent on it so far."""
         cp = dict(sim.checkpoint())
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = self.path.with_name(f".{self.path.name}.{os.getpid()}.tmp")
-        with open(tmp, "wb") as f:
-            np.savez(
-                f,
-                identity=np.array(json.dumps(self.identity(spec, keys))),
-                s=cp["s"],
-                n_prev=cp["n_prev"],
-                has_prev=np.array(cp["has_prev"]),
-                time=np.array(cp["time"]),
-                step=np.array(cp["step"]),
-                t=cp["t"],
-                force=cp["force"],
-                wall_s=np.array(wall_s),
-                total_steps=np.array(sim.total_steps),
-            )
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, self.path)
-        _fsync_dir(self.path.parent)
+        arrays = {
+            "identity": np.array(json.dumps(self.identity(spec, keys))),
+            **{k: np.asarray(v) for k, v in cp.items()},
+            "wall_s": np.array(wall_s),
+            "total_steps": np.array(sim.total_steps),
+        }
+        write_atomic(self.path, lambda f: np.savez(f, **arrays), binary=True)
 
     def remove(self) -> None:
         self.path.unlink(missing_ok=True)
