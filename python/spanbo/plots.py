@@ -282,9 +282,10 @@ def force_histories(dirs: list[Path], out: Path) -> Path:
             if "t0" in summ and "t1" in summ:
                 ax.axvspan(summ["t0"], summ["t1"], color=color, alpha=0.06)
     for j, (ax, name) in enumerate(zip(axes, ("$C_D$", "$C_L$", "$C_S$"), strict=True)):
-        if np.isfinite(lo[j]) and hi[j] > lo[j]:
-            pad = 0.1 * (hi[j] - lo[j])
-            ax.set_ylim(lo[j] - pad, hi[j] + pad)
+        if np.isfinite(lo[j]):
+            # at least 0.05 tall, so that round-off (C_S of a symmetric case) shows flat
+            mid, half = 0.5 * (lo[j] + hi[j]), 0.6 * max(hi[j] - lo[j], 0.05)
+            ax.set_ylim(mid - half, mid + half)
         ax.set_ylabel(name)
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("t (chords / U)")
