@@ -143,6 +143,9 @@ def test_workers_override_is_recorded_and_may_change_on_resume(tmp_path):
     resolved = tomllib.loads((out / "config.toml").read_text())
     assert resolved["executor"]["workers"] == 2
     assert [r["phase"] for r in _rows(out)] == ["initial"] * 4
+    capped = spanbo("report", out, check=True).stdout
+    assert "4 of 4 evaluations (max_evaluations; the campaign plans 5)" in capped
+    assert "time left" not in capped
     spanbo("optimize", cfg, "--out", out, "--workers", 2, "--quiet", check=True)
     assert len(_rows(out)) == 5
     p = spanbo("optimize", cfg, "--out", out, "--workers", 0)

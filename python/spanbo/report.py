@@ -43,6 +43,11 @@ def _progress_of(cfg, path: Path, pending: list[dict]) -> list[dict | None]:
     return out
 
 
+def _hours(seconds: float) -> str:
+    m = round(seconds / 60)
+    return f"{m // 60} h {m % 60:02d} min" if m >= 60 else f"{max(m, 1)} min"
+
+
 def report_run(path: Path) -> tuple[str, dict]:
     cfg, rows, _state = load_run(path)
     names = cfg.names
@@ -51,6 +56,16 @@ def report_run(path: Path) -> tuple[str, dict]:
     summary: dict = {"evaluations": len(rows), "failed": sum(r["status"] != "ok" for r in rows)}
     if len(y):
         i = int(np.argmax(y))
+        summary.update(
+            best_value=float(y[i]),
+            best_x=dict(zip(names, map(float, x[i]), strict=True)),
+            best_id=int(ids[i]),
+        )
+        bx = ", ".join(f"{n} = {v:.4g}" for n, v in summary["best_x"].items())
+        lines.append(f"best evaluated: {y[i]:.6g} at {bx} (evaluation {ids[i]})")
+    if len(y) < 2:
+        lines.append("surrogate optimum: after two successful evaluations")
+    else:
         gp = fit_history_gp(cfg, x, y)
         o = cfg.optimizer
         px, pm, ps = maximise_mean(
@@ -59,19 +74,27 @@ def report_run(path: Path) -> tuple[str, dict]:
             MaximiserSettings(o.raw_samples, o.starts, o.duplicate_tol),
         )
         summary.update(
-            best_value=float(y[i]),
-            best_x=dict(zip(names, map(float, x[i]), strict=True)),
-            best_id=int(ids[i]),
             predicted_x=dict(zip(names, map(float, px), strict=True)),
             predicted_mean=pm,
             predicted_sd=ps,
         )
-        bx = ", ".join(f"{n} = {v:.4g}" for n, v in summary["best_x"].items())
-        lines.append(f"best evaluated: {y[i]:.6g} at {bx} (evaluation {ids[i]})")
         sx = ", ".join(f"{n} = {v:.4g}" for n, v in summary["predicted_x"].items())
         lines.append(f"surrogate optimum: {pm:.6g} +/- {ps:.2g} at {sx}")
     planned = summary["planned"] = cfg.planned_evaluations
-    lines.append(f"{summary['evaluations']} of {planned} evaluations, {summary['failed']} failed")
+    line = f"{summary['evaluations']} of {planned} evaluations"
+    campaign = cfg.design.initial + cfg.optimizer.iterations
+    if planned < campaign:
+        line += f" (max_evaluations; the campaign plans {campaign})"
+    lines.append(line + f", {summary['failed']} failed")
+    walls = [float(r["wall_s"]) for r in rows if r["status"] == "ok" and r["wall_s"]]
+    left = planned - len(rows)
+    if walls and left > 0:
+        mean, workers = float(np.mean(walls)), max(1, cfg.executor.workers)
+        eta = summary["eta_s"] = left * mean / min(workers, left)
+        lines.append(
+            f"time left: about {_hours(eta)} for {left} evaluations at {workers} at a "
+            f"time (mean evaluation {_hours(mean)})"
+        )
     pending = _state.get("pending", [])
     summary["in_flight"] = [
         dict(id=p["id"], x=dict(zip(names, p["x"], strict=True))) for p in pending
