@@ -188,9 +188,14 @@ class Config:
         return np.array([[v[1], v[2]] for v in self.variables], dtype=float)
 
     @property
+    def campaign_evaluations(self) -> int:
+        """The initial design plus the iterations."""
+        return self.design.initial + self.optimizer.iterations
+
+    @property
     def planned_evaluations(self) -> int:
-        """The initial design plus the iterations, capped by max_evaluations."""
-        n = self.design.initial + self.optimizer.iterations
+        """The campaign's evaluations, capped by max_evaluations."""
+        n = self.campaign_evaluations
         if self.optimizer.max_evaluations:
             n = min(n, self.optimizer.max_evaluations)
         return n

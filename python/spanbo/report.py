@@ -82,9 +82,8 @@ def report_run(path: Path) -> tuple[str, dict]:
         lines.append(f"surrogate optimum: {pm:.6g} +/- {ps:.2g} at {sx}")
     planned = summary["planned"] = cfg.planned_evaluations
     line = f"{summary['evaluations']} of {planned} evaluations"
-    campaign = cfg.design.initial + cfg.optimizer.iterations
-    if planned < campaign:
-        line += f" (max_evaluations; the campaign plans {campaign})"
+    if planned < cfg.campaign_evaluations:
+        line += f" (max_evaluations; the campaign plans {cfg.campaign_evaluations})"
     lines.append(line + f", {summary['failed']} failed")
     walls = [float(r["wall_s"]) for r in rows if r["status"] == "ok" and r["wall_s"]]
     left = planned - len(rows)
