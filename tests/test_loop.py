@@ -5,7 +5,7 @@ import pytest
 
 from spanbo.campaign import Campaign
 from spanbo.config import from_dict
-from spanbo.loop import Optimizer
+from spanbo.loop import Optimizer, Proposal
 from spanbo.objectives import Cosine, Evaluation
 
 
@@ -83,6 +83,28 @@ def test_pending_points_are_fantasised_so_parallel_proposals_differ():
     for p in (p3, p1, p2):  # results arrive out of order
         opt.tell(p.id, Cosine()(dict(zip(("x1", "x2"), p.x, strict=True))))
     assert opt.hedge.updates == 3
+
+
+def test_a_believed_pending_point_raises_the_incumbent():
+    """Kriging believer: a pending point at the posterior-mean maximiser, believed above
+    the best observation, is the incumbent for the next proposal, so EI (sd ~ 0 there)
+    and PI with a margin look elsewhere instead of proposing it again."""
+    checked = 0
+    for seed in range(8):
+        opt = Optimizer(from_dict({"seed": seed, "design": {"initial": 10}}))
+        _drive(opt, 10)
+        xm, mu, _ = opt.predicted_optimum()
+        if mu <= opt.best()[1] + 0.02:
+            continue
+        checked += 1
+        opt.s.pending[99] = Proposal(99, "bo", 0, [float(v) for v in xm])
+        q = opt.ask()
+        kinds = [(m.kind, m.z) for m in opt.members]
+        far = np.max(np.abs((np.array(q.candidates) - xm) / 2), axis=1)  # unit box
+        for (kind, z), d in zip(kinds, far, strict=True):
+            if kind == "EI" or (kind == "PI" and z == 0.1):
+                assert d > 0.02, (seed, kind, z, d)
+    assert checked >= 3
 
 
 def test_failed_evaluations_are_kept_out_of_the_surrogate():

@@ -149,21 +149,21 @@ class Optimizer:
         s.pending[p.id] = p
         return p
 
-    def _fantasy_gp(self) -> GaussianProcess:
-        """GP^{n-1}, with pending points added as fantasies when any are in flight."""
+    def _fantasy_gp(self) -> tuple[GaussianProcess, np.ndarray]:
+        """GP^{n-1}, with pending points added as fantasies when any are in flight, and
+        the fantasised values (empty when nothing is pending)."""
         gp = self.gp()
         pend = [p for p in self.s.pending.values()]
         if not pend:
-            return gp
+            return gp, np.zeros(0)
         xp = np.array([p.x for p in pend], dtype=float)
         if self.cfg.optimizer.fantasy == "liar":
             yp = np.full(len(xp), float(np.min(gp.y_raw)))
         else:
             yp, _ = gp.predict(xp)
         fgp = GaussianProcess(self.bounds, self.gp_settings)
-        return fgp.fit(
-            np.vstack([gp.x_raw, xp]), np.concatenate([gp.y_raw, yp]), None, hyper=gp.hyper
-        )
+        fgp.fit(np.vstack([gp.x_raw, xp]), np.concatenate([gp.y_raw, yp]), None, hyper=gp.hyper)
+        return fgp, yp
 
     def _taken(self) -> np.ndarray:
         pts = [o.x for o in self.s.observations] + [p.x for p in self.s.pending.values()]
@@ -172,8 +172,13 @@ class Optimizer:
     def _ask_hedged(self) -> Proposal:
         s = self.s
         n = s.iteration + 1
-        gp = self._fantasy_gp()
+        gp, fantasies = self._fantasy_gp()
         _, tau = self.best()
+        if len(fantasies):
+            # the fantasies count as observations for the incumbent too: otherwise a
+            # pending point whose believed mean exceeds the best observed value keeps
+            # PI near 1 and EI at its maximum there (sd ~ 0), and is proposed again
+            tau = max(float(np.max(fantasies)), tau if tau is not None else -np.inf)
         margin = gp.y_std if self.cfg.optimizer.margin_units == "standardised" else 1.0
         cands, _ = maximise_all(
             gp, self.members, tau, margin, self._taken(), self._rng(_SOBOL, n), self.max_settings
