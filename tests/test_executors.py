@@ -130,3 +130,81 @@ def test_jobqueue_arguments_follow_the_config():
     assert kw["cores"] == 8 and kw["processes"] == 1 and kw["queue"] == "compute"
     assert kw["walltime"] == "04:00:00" and "account" not in kw
     assert "export RAYON_NUM_THREADS=8" in kw["job_script_prologue"]
+
+
+def _children(pid):
+    """Processes whose parent is ``pid`` (from /proc)."""
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                stat = open(f"/proc/{d}/stat").read()
+            except OSError:
+                continue
+            if int(stat.rsplit(")", 1)[1].split()[1]) == pid:
+                out.append(int(d))
+    return out
+
+
+def _running(pid):
+    try:
+        state = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state not in ("Z", "X")
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_a_stopped_or_killed_driver_leaves_no_evaluation_running(tmp_path, sig):
+    """SIGTERM (a batch system's time limit) or SIGKILL to the driver of a 2-worker
+    campaign: its pool workers and their evaluations' processes all stop."""
+    import subprocess
+
+    started = tmp_path / "started.log"
+    command = (
+        f'{sys.executable} -c "import os, time; '
+        f"open(r'{started}', 'a').write(str(os.getpid()) + chr(10)); time.sleep(120); "
+        'print({x1} + {x2})"'
+    )
+    (tmp_path / "c.toml").write_text(
+        "[objective]\nkind = 'command'\ncommand = '''" + command + "'''\n"
+        "[variables]\nx1 = [0.0, 1.0]\nx2 = [0.0, 1.0]\n"
+        "[design]\ninitial = 4\n[optimizer]\niterations = 0\n"
+        "[executor]\nworkers = 2\n[plots]\nenabled = false\n"
+    )
+    driver = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "from spanbo.cli import main; main()",
+            "optimize",
+            str(tmp_path / "c.toml"),
+            "--out",
+            str(tmp_path / "run"),
+            "--quiet",
+        ],
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.time() + 60
+    while time.time() < deadline and (not started.exists() or len(started.read_text().split()) < 2):
+        time.sleep(0.1)
+    evaluations = [int(p) for p in started.read_text().split()]
+    assert len(evaluations) == 2  # both workers evaluating
+    workers = [p for p in _children(driver.pid) if p not in evaluations]
+    workers = [p for p in workers if "multiprocessing.spawn" in open(f"/proc/{p}/cmdline").read()]
+    assert len(workers) == 2
+    driver.send_signal(sig)
+    err = driver.communicate(timeout=60)[1]
+    if sig == signal.SIGTERM:
+        assert driver.returncode == 143 and "stopped by SIGTERM" in err
+    deadline = time.time() + 30
+    while time.time() < deadline and any(_running(p) for p in workers + evaluations):
+        time.sleep(0.1)
+    assert not [p for p in workers + evaluations if _running(p)]
+    # nothing finished, so nothing was recorded: the design is still ahead
+    assert (
+        not (tmp_path / "run" / "history.csv").exists()
+        or len((tmp_path / "run" / "history.csv").read_text().splitlines()) <= 1
+    )

@@ -102,10 +102,21 @@ def main() -> None:
 def _run_campaign(cfg, out, quiet: bool, as_json: bool) -> None:
     from .campaign import Campaign
     from .executors import make_executor
+    from .solver import sigterm_as_exit
 
     _limit_blas_threads()
     camp = Campaign(cfg, out, progress=not quiet)
-    res = camp.run(make_executor(cfg))
+    try:
+        with sigterm_as_exit():
+            res = camp.run(make_executor(cfg))
+    except SystemExit as e:
+        if e.code != 143:
+            raise
+        # SIGTERM (a batch system's time limit): the evaluations in flight were stopped
+        # and saved their state; history.csv holds every finished one
+        where = f" (--out {out})" if out else ""
+        click.echo(f"stopped by SIGTERM; run the same command{where} again to resume", err=True)
+        sys.exit(143)
     _print_result(res, as_json)
 
 

@@ -6,6 +6,8 @@
 from __future__ import annotations
 
 import os
+import signal
+import sys
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 
@@ -35,11 +37,36 @@ def _limit_threads(n: int) -> None:
         os.environ[var] = str(n)
 
 
+def _exit_on_sigterm(signum, frame):
+    raise SystemExit(143)
+
+
+def _init_worker(threads: int, driver_pid: int) -> None:
+    """Set-up of a pool worker: thread limits; SIGTERM raises SystemExit, so a stopped
+    evaluation cleans up (a plate run saves its checkpoint, a command's child process is
+    killed); and on Linux the kernel sends that SIGTERM when the driver dies, even by
+    SIGKILL, so no worker outlives its campaign."""
+    _limit_threads(threads)
+    signal.signal(signal.SIGTERM, _exit_on_sigterm)
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        pr_set_pdeathsig = 1
+        ctypes.CDLL(None).prctl(pr_set_pdeathsig, int(signal.SIGTERM))
+        if os.getppid() != driver_pid:  # the driver died before prctl took effect
+            os._exit(143)
+
+
 def _run(objective: Objective, x: dict, threads: int) -> Evaluation:
     from .campaign import evaluate
 
     objective.set_threads(threads)
-    return evaluate(objective, x)
+    try:
+        return evaluate(objective, x)
+    except SystemExit:
+        # stopped by SIGTERM after the evaluation cleaned up: leave the pool rather
+        # than return to it (its driver is stopping or gone)
+        os._exit(143)
 
 
 class InlineExecutor:
@@ -90,8 +117,8 @@ class ProcessExecutor:
         return ProcessPoolExecutor(
             self.capacity,
             mp_context=self._ctx,
-            initializer=_limit_threads,
-            initargs=(self.threads,),
+            initializer=_init_worker,
+            initargs=(self.threads, os.getpid()),
         )
 
     def submit(self, objective, x):
@@ -135,6 +162,19 @@ class ProcessExecutor:
         return out
 
     def shutdown(self) -> None:
+        """Stop the pool. Evaluations still in flight (the driver is stopping: Ctrl-C,
+        SIGTERM) get SIGTERM, so they save their state and their workers exit."""
+        if self._jobs:
+            # ProcessPoolExecutor has no way to stop running calls; its processes are
+            # in the (long-stable) ``_processes`` mapping
+            procs = list((getattr(self._pool, "_processes", None) or {}).values())
+            for proc in procs:
+                proc.terminate()
+            for proc in procs:
+                proc.join(60)
+                if proc.is_alive():
+                    proc.kill()
+            self._jobs.clear()
         self._pool.shutdown(wait=False, cancel_futures=True)
 
 
