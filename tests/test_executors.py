@@ -155,11 +155,18 @@ def _running(pid):
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
-def test_a_stopped_or_killed_driver_leaves_no_evaluation_running(tmp_path, sig):
+@pytest.mark.parametrize(
+    "kind, sig",
+    [("local", signal.SIGTERM), ("local", signal.SIGKILL), ("dask", signal.SIGKILL)],
+)
+def test_a_stopped_or_killed_driver_leaves_no_evaluation_running(tmp_path, kind, sig):
     """SIGTERM (a batch system's time limit) or SIGKILL to the driver of a 2-worker
-    campaign: its pool workers and their evaluations' processes all stop."""
+    campaign: its workers (pool processes, or a LocalCluster's) and the external
+    commands they were running all stop."""
     import subprocess
+
+    if kind == "dask":
+        pytest.importorskip("distributed")
 
     started = tmp_path / "started.log"
     command = (
@@ -171,7 +178,7 @@ def test_a_stopped_or_killed_driver_leaves_no_evaluation_running(tmp_path, sig):
         "[objective]\nkind = 'command'\ncommand = '''" + command + "'''\n"
         "[variables]\nx1 = [0.0, 1.0]\nx2 = [0.0, 1.0]\n"
         "[design]\ninitial = 4\n[optimizer]\niterations = 0\n"
-        "[executor]\nworkers = 2\n[plots]\nenabled = false\n"
+        f"[executor]\nkind = '{kind}'\nworkers = 2\n[plots]\nenabled = false\n"
     )
     driver = subprocess.Popen(
         [

@@ -1,4 +1,6 @@
+import os
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -66,3 +68,31 @@ def test_command_failures_are_recorded_not_raised():
     assert ev.status == "failed" and "timeout" in ev.error
     ev = Command("/nonexistent/program {A}", ("A",), [(0, 1)])({"A": 0.5})
     assert ev.status == "failed" and "cannot run" in ev.error
+
+
+@pytest.mark.skipif(os.name != "posix", reason="process groups")
+def test_a_timed_out_command_takes_its_children_with_it(tmp_path):
+    """A shell command that started a background process: on timeout the whole process
+    group stops, not only the shell."""
+    pidfile = tmp_path / "pid"
+    c = Command(f"sleep 60 & echo $! > {pidfile}; wait", ("A",), [(0, 1)], timeout=1.0, shell=True)
+    t0 = time.time()
+    ev = c({"A": 0.5})
+    assert ev.status == "failed" and "timeout" in ev.error
+    assert time.time() - t0 < 20
+    pid = int(pidfile.read_text())
+    deadline = time.time() + 10
+    while time.time() < deadline and _running(pid):
+        time.sleep(0.05)
+    assert not _running(pid)
+
+
+def _running(pid):
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:  # a zombie has stopped: only its exit status is left
+        return open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return True

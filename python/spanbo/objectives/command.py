@@ -11,11 +11,26 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import shlex
 import subprocess
+import sys
 import time
+from pathlib import Path
 
 from .base import Evaluation, Objective
+
+_SUPERVISE = str(Path(__file__).with_name("supervise.py"))
+
+
+def _stop(proc: subprocess.Popen) -> None:
+    """Stop a running command: SIGTERM (the supervisor stops the command's process
+    group), then SIGKILL if it has not gone after a grace period."""
+    proc.terminate()
+    try:
+        proc.wait(15)
+    except subprocess.TimeoutExpired:
+        proc.kill()
 
 
 def _tail(text: str, n: int = 400) -> str:
@@ -57,31 +72,41 @@ class Command(Objective):
         cmd = self.render(x)
         env = None
         if self.threads:
-            import os
-
             env = dict(
                 os.environ,
                 OMP_NUM_THREADS=str(self.threads),
                 RAYON_NUM_THREADS=str(self.threads),
                 SPANBO_THREADS=str(self.threads),
             )
+        argv = ["/bin/sh", "-c", cmd] if self.shell else shlex.split(cmd)
+        if not argv:
+            return Evaluation.failed("the command is empty")
+        if os.name == "posix":  # the command and its children stop with the evaluation
+            argv = [sys.executable, "-I", _SUPERVISE, str(os.getpid()), *argv]
         t0 = time.time()
         try:
-            proc = subprocess.run(
-                cmd if self.shell else shlex.split(cmd),
-                shell=self.shell,
-                capture_output=True,
+            proc = subprocess.Popen(
+                argv,
+                stdout=subprocess.PIPE,
+                stderr=subprocess.PIPE,
                 text=True,
-                timeout=self.timeout,
                 cwd=self.workdir,
                 env=env,
                 stdin=subprocess.DEVNULL,
             )
-        except subprocess.TimeoutExpired as e:
-            err = e.stderr.decode() if isinstance(e.stderr, bytes) else (e.stderr or "")
-            return Evaluation.failed(f"timeout after {self.timeout:g} s: {_tail(err)}".strip())
         except OSError as e:
             return Evaluation.failed(f"cannot run {cmd!r}: {e}")
+        with proc:
+            try:
+                out, err = proc.communicate(timeout=self.timeout)
+            except subprocess.TimeoutExpired:
+                _stop(proc)
+                err = proc.communicate()[1]
+                return Evaluation.failed(f"timeout after {self.timeout:g} s: {_tail(err)}".strip())
+            except BaseException:  # SIGTERM as SystemExit, Ctrl-C: stop the command too
+                _stop(proc)
+                raise
+        proc = subprocess.CompletedProcess(argv, proc.returncode, out, err)
         wall = time.time() - t0
         if proc.returncode != 0:
             return Evaluation.failed(
