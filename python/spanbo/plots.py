@@ -68,10 +68,9 @@ def history(cfg, rows, out: Path) -> Path:
         ax.plot(n[~ok], np.full((~ok).sum(), lo), "x", color="k", label="failed")
     n0 = int((phase == "initial").sum())
     ax.axvline(n0 + 0.5, color="C0", ls="--", lw=1)
-    ax.text(n0 + 0.7, 0.02, "hedged BO", transform=ax.get_xaxis_transform(), color="C0")
-    ax.text(
-        n0 + 0.3, 0.02, "initial design", transform=ax.get_xaxis_transform(), color="C0", ha="right"
-    )
+    # phase labels just above the frame, where no point can hide under them
+    for x, label, ha in ((n0 + 0.7, "hedged BO", "left"), (n0 + 0.3, "initial design", "right")):
+        ax.text(x, 1.01, label, transform=ax.get_xaxis_transform(), color="C0", ha=ha, va="bottom")
     if cfg.objective.kind in ("cosine", "branin", "hartmann3", "hartmann6"):
         from .objectives import ANALYTIC
 
@@ -79,8 +78,8 @@ def history(cfg, rows, out: Path) -> Path:
             ANALYTIC[cfg.objective.kind].optimum, color="k", lw=0.8, ls=":", label="global maximum"
         )
     ax.set_xlabel("evaluation"), ax.set_ylabel("objective")
-    ax.set_title("Optimisation history")
-    ax.legend(loc="lower right", fontsize=8)
+    ax.set_title("Optimisation history", pad=16)
+    ax.legend(loc="best", fontsize=8)
     p = out / "history.png"
     fig.tight_layout(), fig.savefig(p, dpi=DPI), plt.close(fig)
     return p

@@ -91,8 +91,8 @@ def report_run(path: Path) -> tuple[str, dict]:
         mean, workers = float(np.mean(walls)), max(1, cfg.executor.workers)
         eta = summary["eta_s"] = left * mean / min(workers, left)
         lines.append(
-            f"time left: about {_hours(eta)} for {left} evaluations at {workers} at a "
-            f"time (mean evaluation {_hours(mean)})"
+            f"time left: about {_hours(eta)} for {left} evaluation{'s' if left > 1 else ''}, "
+            f"{min(workers, left)} at a time (mean evaluation {_hours(mean)})"
         )
     pending = _state.get("pending", [])
     summary["in_flight"] = [
