@@ -2,15 +2,19 @@
 evaluation (each evaluation uses ``--threads`` solver threads in both runs).
 
     python -m spanbo.benchmarks.parallel CONFIG.toml [--workers 2] [--threads 1]
-        [--initial N] [--iterations N] [--out DIR]
+        [--initial N] [--iterations N] [--out DIR] [--only 1|W]
 
-``--initial`` / ``--iterations`` shorten the campaign (defaults: the config's). Prints
-the wall time of each run, the speed-up, and both runs' best points.
+``--initial`` / ``--iterations`` shorten the campaign (defaults: the config's). Each run
+goes to OUT/workersN and leaves its record in OUT/workersN.json (wall time, evaluations,
+best point); ``--only N`` runs just one of the two, so that a long comparison can be
+measured in two sittings into the same OUT. Prints each run's wall time and, once both
+records are there and describe the same campaign, the speed-up.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import time
 from pathlib import Path
@@ -40,8 +44,18 @@ def run(raw: dict, workers: int, threads: int, out: Path) -> tuple[float, object
     return time.time() - t0, res
 
 
+def _record(path: Path) -> dict | None:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
 def main() -> None:
     import tomllib
+
+    from spanbo.campaign import versions
+    from spanbo.durable import write_atomic
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("config")
@@ -50,24 +64,53 @@ def main() -> None:
     ap.add_argument("--initial", type=int)
     ap.add_argument("--iterations", type=int)
     ap.add_argument("--out", default="runs/parallel-bench")
+    ap.add_argument("--only", type=int, help="run only this worker count (1 or --workers)")
     a = ap.parse_args()
+    if a.workers < 2:
+        raise SystemExit("error: --workers: must be at least 2")
+    if a.only is not None and a.only not in (1, a.workers):
+        raise SystemExit(f"error: --only: must be 1 or --workers ({a.workers})")
     raw = tomllib.loads(Path(a.config).read_text())
     if a.initial:
         raw.setdefault("design", {})["initial"] = a.initial
     if a.iterations is not None:
         raw.setdefault("optimizer", {})["iterations"] = a.iterations
     out = Path(a.out)
-    if out.exists() and any(out.iterdir()):
-        raise SystemExit(f"error: --out: {out} is not empty")
+    counts = [a.only] if a.only else [1, a.workers]
+    for w in counts:
+        target = out / f"workers{w}"
+        if target.exists() or (out / f"workers{w}.json").exists():
+            raise SystemExit(f"error: --out: {target} exists (a run of {w} worker(s) is there)")
     # both runs share one force-system cache, built by the first run's first evaluation
     raw.setdefault("objective", {})["cache_dir"] = str((out / "ib-cache").resolve())
-    t1, r1 = run(raw, 1, a.threads, out / "workers1")
-    tw, rw = run(raw, a.workers, a.threads, out / f"workers{a.workers}")
-    n = r1.evaluations
-    print(f"{a.config}: {n} evaluations, {a.threads} solver thread(s) per evaluation")
-    print(f"workers = 1: {t1:.1f} s (best {r1.best_value:.4f} at {r1.best_x})")
-    print(f"workers = {a.workers}: {tw:.1f} s (best {rw.best_value:.4f} at {rw.best_x})")
-    print(f"speed-up: {t1 / tw:.2f}x")
+    campaign = {"config": a.config, "raw": raw, "threads": a.threads}
+    for w in counts:
+        wall, res = run(raw, w, a.threads, out / f"workers{w}")
+        rec = {
+            **campaign,
+            "workers": w,
+            "wall_s": wall,
+            "evaluations": res.evaluations,
+            "failed": res.failed,
+            "best_value": res.best_value,
+            "best_x": res.best_x,
+            "cores": os.cpu_count(),
+            "versions": versions(),
+        }
+        write_atomic(out / f"workers{w}.json", lambda f, r=rec: json.dump(r, f, indent=1))
+        print(
+            f"workers = {w}: {wall:.1f} s, {res.evaluations} evaluations "
+            f"(best {res.best_value:.4f} at {res.best_x})",
+            flush=True,
+        )
+    one, many = _record(out / "workers1.json"), _record(out / f"workers{a.workers}.json")
+    if one and many:
+        same = all(one[k] == many[k] for k in ("raw", "threads"))
+        if not same or one["evaluations"] != many["evaluations"]:
+            print("the two records describe different campaigns: no speed-up")
+            return
+        print(f"{a.config}: {one['evaluations']} evaluations, {a.threads} solver thread(s) each")
+        print(f"speed-up: {one['wall_s'] / many['wall_s']:.2f}x")
 
 
 if __name__ == "__main__":
