@@ -6,9 +6,11 @@ evaluation (each evaluation uses ``--threads`` solver threads in both runs).
 
 ``--initial`` / ``--iterations`` shorten the campaign (defaults: the config's). Each run
 goes to OUT/workersN and leaves its record in OUT/workersN.json (wall time, evaluations,
-best point); ``--only N`` runs just one of the two, so that a long comparison can be
-measured in two sittings into the same OUT. Prints each run's wall time and, once both
-records are there and describe the same campaign, the speed-up.
+best point, versions); ``--only N`` runs just one of the two into the same OUT. Prints
+each run's wall time and, once both records are there and describe the same campaign,
+the speed-up. Run the two back to back on an otherwise idle machine: on shared virtual
+machines the speed of a core drifts over hours (the same quick evaluation has taken 58
+to 164 s on one machine in one day), so runs from different sittings do not compare.
 """
 
 from __future__ import annotations
@@ -95,6 +97,7 @@ def main() -> None:
             "best_value": res.best_value,
             "best_x": res.best_x,
             "cores": os.cpu_count(),
+            "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "versions": versions(),
         }
         write_atomic(out / f"workers{w}.json", lambda f, r=rec: json.dump(r, f, indent=1))
