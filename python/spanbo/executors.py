@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import os
 import signal
-import sys
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 
@@ -37,24 +36,18 @@ def _limit_threads(n: int) -> None:
         os.environ[var] = str(n)
 
 
-def _exit_on_sigterm(signum, frame):
-    raise SystemExit(143)
-
-
 def _init_worker(threads: int, driver_pid: int) -> None:
     """Set-up of a pool worker: thread limits; SIGTERM raises SystemExit, so a stopped
     evaluation cleans up (a plate run saves its checkpoint, a command's child process is
     killed); and on Linux the kernel sends that SIGTERM when the driver dies, even by
     SIGKILL, so no worker outlives its campaign."""
-    _limit_threads(threads)
-    signal.signal(signal.SIGTERM, _exit_on_sigterm)
-    if sys.platform.startswith("linux"):
-        import ctypes
+    from .objectives.supervise import die_with_parent
+    from .solver import exit_on_sigterm
 
-        pr_set_pdeathsig = 1
-        ctypes.CDLL(None).prctl(pr_set_pdeathsig, int(signal.SIGTERM))
-        if os.getppid() != driver_pid:  # the driver died before prctl took effect
-            os._exit(143)
+    _limit_threads(threads)
+    signal.signal(signal.SIGTERM, exit_on_sigterm)
+    if not die_with_parent(driver_pid):
+        os._exit(143)
 
 
 def _run(objective: Objective, x: dict, threads: int) -> Evaluation:

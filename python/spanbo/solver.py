@@ -105,16 +105,18 @@ class FactorCache:
                 write_atomic(f, lambda fh, a=arr: np.save(fh, np.asarray(a)), binary=True)
 
 
+def exit_on_sigterm(signum, frame):
+    """A SIGTERM handler: SystemExit(143) in the main thread, so ``finally`` blocks and
+    state-saving handlers run before the process goes."""
+    raise SystemExit(143)
+
+
 @contextlib.contextmanager
 def sigterm_as_exit():
     """SIGTERM (a batch scheduler's time limit, ``kill``) raises SystemExit in the main
     thread, so a long run saves its state before it goes."""
-
-    def handler(signum, frame):
-        raise SystemExit(143)
-
     try:
-        old = signal.signal(signal.SIGTERM, handler)
+        old = signal.signal(signal.SIGTERM, exit_on_sigterm)
     except ValueError:  # not the main thread
         yield
         return

@@ -106,15 +106,14 @@ class Command(Objective):
             except BaseException:  # SIGTERM as SystemExit, Ctrl-C: stop the command too
                 _stop(proc)
                 raise
-        proc = subprocess.CompletedProcess(argv, proc.returncode, out, err)
         wall = time.time() - t0
         if proc.returncode != 0:
             return Evaluation.failed(
-                f"exit code {proc.returncode}: {_tail(proc.stderr)}", command_wall_s=wall
+                f"exit code {proc.returncode}: {_tail(err)}", command_wall_s=wall
             )
-        lines = [ln for ln in proc.stdout.splitlines() if ln.strip()]
+        lines = [ln for ln in out.splitlines() if ln.strip()]
         if not lines:
-            return Evaluation.failed(f"no output on stdout: {_tail(proc.stderr)}")
+            return Evaluation.failed(f"no output on stdout: {_tail(err)}")
         last = lines[-1].strip()
         info = {}
         try:

@@ -42,14 +42,20 @@ def _stop_group(pgid: int) -> None:
         pass
 
 
-def main(argv: list[str]) -> int:
-    parent, cmd = int(argv[0]), argv[1:]
+def die_with_parent(parent: int) -> bool:
+    """On Linux, have the kernel send this process SIGTERM when its parent dies (even
+    by SIGKILL). False when the parent ``parent`` has already gone."""
     if sys.platform.startswith("linux"):
         import ctypes
 
         pr_set_pdeathsig = 1
         ctypes.CDLL(None).prctl(pr_set_pdeathsig, int(signal.SIGTERM))
-    if os.getppid() != parent:  # the parent died before prctl took effect
+    return os.getppid() == parent  # else the parent died before prctl took effect
+
+
+def main(argv: list[str]) -> int:
+    parent, cmd = int(argv[0]), argv[1:]
+    if not die_with_parent(parent):
         return 143
     state: dict = {"child": None, "signal": 0}
 
