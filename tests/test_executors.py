@@ -215,3 +215,29 @@ def test_a_stopped_or_killed_driver_leaves_no_evaluation_running(tmp_path, kind,
         not (tmp_path / "run" / "history.csv").exists()
         or len((tmp_path / "run" / "history.csv").read_text().splitlines()) <= 1
     )
+
+
+def test_parallel_benchmark_factors_multiply_to_its_speed_up(tmp_path, monkeypatch, capsys):
+    from spanbo.benchmarks import parallel
+
+    command = SLOW_COSINE.replace("{delay}", "0.2").replace("{log}", "")
+    cfg = tmp_path / "slow-cosine.toml"
+    cfg.write_text(
+        "seed = 2\n"
+        f"[objective]\nkind = \"command\"\ncommand = '''{command}'''\n"
+        "[variables]\nx1 = [-1.0, 1.0]\nx2 = [-1.0, 1.0]\n"
+        "[design]\ninitial = 4\n[optimizer]\niterations = 2\n"
+    )
+    out = tmp_path / "bench"
+    monkeypatch.setattr(sys, "argv", ["parallel", str(cfg), "--out", str(out)])
+    parallel.main()
+    assert "speed-up:" in capsys.readouterr().out
+    res = parallel.compare(out, 2)
+    # speed-up = W x (occupancy_W / occupancy_1) x (summed eval time_1 / summed eval time_W)
+    product = 2 * res["occupancy_2"] / res["occupancy_1"] * res["eval_time_ratio"]
+    assert res["speed_up"] == pytest.approx(product, rel=1e-12)
+    assert res["design_points"] == 4  # the same initial design in both runs
+    assert 0 < res["occupancy_1"] <= 1 and 0 < res["occupancy_2"] <= 1
+    # a second benchmark into the same OUT refuses rather than overwrite
+    with pytest.raises(SystemExit, match="exists"):
+        parallel.main()

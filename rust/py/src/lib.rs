@@ -4,13 +4,23 @@
 //! chunks (the GIL is released while a chunk runs, so Ctrl-C is answered between
 //! chunks), reads force histories as numpy arrays and the period summary as a dict,
 //! and keeps the factorised force systems in its own on-disk cache. No file I/O here.
+//!
+//! All solver work runs inside one rayon pool per process (its size from
+//! `RAYON_NUM_THREADS` when the first simulation starts, all cores otherwise), entered
+//! once per call, so the solver's parallel loops start on a pool thread. Called from
+//! the Python thread directly, each of the many parallel loops of a time step hands its
+//! work to the pool and puts the caller to sleep until it is done; on a virtual machine
+//! whose other core is idle every hand-off waits for that core to wake. Measured on a
+//! one-thread quick evaluation (A = 0.70, k = 0.87, 1448 steps) on 2 cores: 74 and 66 s
+//! alone against 54 and 57 s with a second one beside it when called directly; 55 and
+//! 52 s alone, 48 and 52 s side by side, through the pool.
 
 use numpy::{PyArray1, PyReadonlyArray1};
 use pyo3::create_exception;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
-use std::sync::Mutex;
+use std::sync::{Mutex, OnceLock};
 
 use spanbo_core::case::{CaseError, Checkpoint, Factor, PlateCase, PlateRun};
 use spanbo_core::forces::PowerFactor;
@@ -75,6 +85,22 @@ fn make_case(
     Ok(c)
 }
 
+/// The process's solver pool (see the module documentation).
+fn pool() -> &'static rayon::ThreadPool {
+    static POOL: OnceLock<rayon::ThreadPool> = OnceLock::new();
+    POOL.get_or_init(|| {
+        rayon::ThreadPoolBuilder::new()
+            .thread_name(|i| format!("spanbo-solver-{i}"))
+            .build()
+            .expect("the solver's thread pool could not start")
+    })
+}
+
+/// Runs `f` with the GIL released, on the solver pool.
+fn solve<T: Send, F: FnOnce() -> T + Send>(py: Python<'_>, f: F) -> T {
+    py.detach(|| pool().install(f))
+}
+
 /// One plate run (see `spanbo_core::case`).
 #[pyclass(module = "spanbo._solver")]
 struct PlateSimulation {
@@ -132,7 +158,7 @@ impl PlateSimulation {
             .into_iter()
             .map(|(key, arr)| Ok((key, arr.as_slice()?.to_vec())))
             .collect::<PyResult<_>>()?;
-        let run = py.detach(|| PlateRun::new(case, &cached)).map_err(to_py)?;
+        let run = solve(py, || PlateRun::new(case, &cached)).map_err(to_py)?;
         Ok(PlateSimulation {
             run: Mutex::new(run),
         })
@@ -168,7 +194,7 @@ impl PlateSimulation {
             30.0,
             None,
         )?;
-        let keys = py.detach(|| PlateRun::keys(&case)).map_err(to_py)?;
+        let keys = solve(py, || PlateRun::keys(&case)).map_err(to_py)?;
         Ok(keys.iter().map(|k| k.to_hex()).collect())
     }
 
@@ -176,9 +202,10 @@ impl PlateSimulation {
     /// the CFL number of the last step; raises SolverError on a blow-up.
     fn advance<'py>(&mut self, py: Python<'py>, n: u64) -> PyResult<Bound<'py, PyDict>> {
         let cell = &self.run;
-        let info = py
-            .detach(|| cell.lock().unwrap_or_else(|e| e.into_inner()).advance(n))
-            .map_err(to_py)?;
+        let info = solve(py, || {
+            cell.lock().unwrap_or_else(|e| e.into_inner()).advance(n)
+        })
+        .map_err(to_py)?;
         let d = PyDict::new(py);
         d.set_item("time", info.time)?;
         d.set_item("cfl", info.cfl)?;
@@ -364,7 +391,7 @@ impl PlateSimulation {
         let n = 3 * self.lock().grid.num_cells();
         let mut out = vec![0.0; n];
         let cell = &self.run;
-        py.detach(|| {
+        solve(py, || {
             cell.lock()
                 .unwrap_or_else(|e| e.into_inner())
                 .sim
