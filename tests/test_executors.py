@@ -239,5 +239,9 @@ def test_parallel_benchmark_factors_multiply_to_its_speed_up(tmp_path, monkeypat
     assert res["design_points"] == 4  # the same initial design in both runs
     assert 0 < res["occupancy_1"] <= 1 and 0 < res["occupancy_2"] <= 1
     # a second benchmark into the same OUT refuses rather than overwrite
-    with pytest.raises(SystemExit, match="exists"):
+    before = (out / "workers1.json").read_text()
+    with pytest.raises(SystemExit) as stop:
         parallel.main()
+    assert stop.value.code == 2
+    assert "exists" in capsys.readouterr().err
+    assert (out / "workers1.json").read_text() == before

@@ -17,9 +17,11 @@ time (what the driver's own work and waiting cost) and the eval-time ratio is th
 summed evaluation wall time of the two runs (what sharing the machine costs each
 evaluation). The initial designs of the two runs are the same points, so their
 per-point time ratio is the drift check: it is the cost of running two at once plus
-any change of the machine's speed between the runs. Run the two back to back on an otherwise idle machine: on shared virtual
-machines the speed of a core drifts over hours (the same quick evaluation has taken 58
-to 164 s on one machine in one day), so runs from different sittings do not compare.
+any change of the machine's speed between the runs (median 0.98 for the pair in
+``docs/runs/parallel-bench``). Run the two back to back on an otherwise idle
+machine: on shared virtual machines the speed of a core drifts over hours (the same
+quick evaluation has taken 58 to 164 s on one machine in one day), so runs from
+different sittings do not compare.
 """
 
 from __future__ import annotations
@@ -53,6 +55,14 @@ def run(raw: dict, workers: int, threads: int, out: Path) -> tuple[float, object
     t0 = time.time()
     res = Campaign(cfg, out, progress=False).run(make_executor(cfg))
     return time.time() - t0, res
+
+
+def _fail(message: str) -> None:
+    """Bad input: one line on stderr, exit code 2."""
+    import sys
+
+    print(message, file=sys.stderr)
+    raise SystemExit(2)
 
 
 def _record(path: Path) -> dict | None:
@@ -135,13 +145,13 @@ def main() -> None:
                     help="only print the speed-up and its factors from the records in OUT")
     a = ap.parse_args()
     if a.workers < 2:
-        raise SystemExit("error: --workers: must be at least 2")
+        _fail("error: --workers: must be at least 2")
     if a.compare:
         if compare(Path(a.out), a.workers) is None:
-            raise SystemExit(f"error: --out: {a.out} holds no two comparable records")
+            _fail(f"error: --out: {a.out} holds no two comparable records")
         return
     if a.only is not None and a.only not in (1, a.workers):
-        raise SystemExit(f"error: --only: must be 1 or --workers ({a.workers})")
+        _fail(f"error: --only: must be 1 or --workers ({a.workers})")
     raw = tomllib.loads(Path(a.config).read_text())
     if a.initial:
         raw.setdefault("design", {})["initial"] = a.initial
@@ -152,7 +162,7 @@ def main() -> None:
     for w in counts:
         target = out / f"workers{w}"
         if target.exists() or (out / f"workers{w}.json").exists():
-            raise SystemExit(f"error: --out: {target} exists (a run of {w} worker(s) is there)")
+            _fail(f"error: --out: {target} exists (a run of {w} worker(s) is there)")
     # both runs share one force-system cache, built by the first run's first evaluation
     raw.setdefault("objective", {})["cache_dir"] = str((out / "ib-cache").resolve())
     campaign = {"config": a.config, "raw": raw, "threads": a.threads}
