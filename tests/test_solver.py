@@ -234,3 +234,25 @@ def test_plate_objective_continues_an_interrupted_evaluation(tmp_path):
     assert not cp.path.exists()
     whole, _ = run_plate(obj.spec(x), None)
     assert ev.value == pytest.approx(whole.pf, rel=1e-12)
+
+
+def test_plate_forces_match_the_reference():
+    """Force histories of two short quick-grid runs against those the solver gave before
+    its kernels were vectorised and its force-system build restructured
+    (tests/data/plate_reference.json, written by tests/data/make_plate_reference.py):
+    equal to 1e-10 relative, i.e. the same discretisation to round-off."""
+    from pathlib import Path
+
+    ref = json.loads((Path(__file__).parent / "data" / "plate_reference.json").read_text())
+    for case in ref["cases"]:
+        spec = PlateSpec(
+            A=case["A"], k=case["k"], resolution=ref["resolution"], t_skip=0.1, t_end=ref["t_end"]
+        )
+        res, _ = run_plate(spec, None)
+        h = res.history
+        assert len(h["t"]) == len(case["t"])
+        for key in ("cd", "cl", "cs"):
+            want = np.asarray(case[key])
+            scale = np.max(np.abs(want))
+            err = np.max(np.abs(h[key] - want)) / scale
+            assert err < 1e-10, f"{key} at A={case['A']}, k={case['k']}: {err:.1e}"

@@ -76,13 +76,18 @@ class PlateSpec:
 
 
 class FactorCache:
-    """Factorised force systems on disk, one ``<key>.npy`` per system. Writes are
-    atomic (temporary file + rename), so concurrent workers may share a directory."""
+    """Factorised force systems on disk, one ``<key>.npy`` (1-D float64) per system.
+    Writes are atomic (temporary file + rename), so concurrent workers may share a
+    directory. Both directions stream in chunks, so a factor is in memory once (the
+    fine grid's is 0.95 GB): loading fills a :class:`FactorBuffer` that the solver takes
+    without a copy, saving writes the running solver's data piece by piece."""
+
+    CHUNK = 1 << 23  # numbers per read or write (64 MiB)
 
     def __init__(self, path: str | Path | None):
         self.path = Path(path) if path else None
 
-    def load(self, keys: list[str]) -> list[tuple[str, np.ndarray]]:
+    def load(self, keys: list[str]) -> list[tuple[str, object]]:
         out = []
         if self.path is None:
             return out
@@ -90,19 +95,51 @@ class FactorCache:
             f = self.path / f"{k}.npy"
             if f.exists():
                 try:
-                    out.append((k, np.load(f, allow_pickle=False)))
+                    out.append((k, self._read(f)))
                 except (OSError, ValueError):
                     pass  # a damaged entry is rebuilt and overwritten
         return out
+
+    def _read(self, path: Path):
+        from ._solver import FactorBuffer
+
+        with open(path, "rb") as fh:
+            version = np.lib.format.read_magic(fh)
+            if version == (1, 0):
+                shape, fortran, dtype = np.lib.format.read_array_header_1_0(fh)
+            else:
+                shape, fortran, dtype = np.lib.format.read_array_header_2_0(fh)
+            if len(shape) != 1 or fortran or dtype != np.dtype("<f8"):
+                raise ValueError(f"{path.name}: not a 1-D float64 array")
+            (n,) = shape
+            buf = FactorBuffer(n)
+            left = n
+            while left:
+                chunk = np.fromfile(fh, dtype="<f8", count=min(self.CHUNK, left))
+                if chunk.size == 0:
+                    raise ValueError(f"{path.name}: truncated")
+                buf.extend(chunk)
+                left -= chunk.size
+        return buf
 
     def save(self, factors) -> None:
         if self.path is None:
             return
         self.path.mkdir(parents=True, exist_ok=True)
-        for k, arr in factors:
+        for k, data in factors:
             f = self.path / f"{k}.npy"
             if not f.exists():
-                write_atomic(f, lambda fh, a=arr: np.save(fh, np.asarray(a)), binary=True)
+                write_atomic(f, lambda fh, d=data: self._write(fh, d), binary=True)
+
+    def _write(self, fh, data) -> None:
+        n = len(data)
+        header = {"descr": "<f8", "fortran_order": False, "shape": (n,)}
+        np.lib.format.write_array_header_1_0(fh, header)
+        if isinstance(data, np.ndarray):
+            fh.write(np.ascontiguousarray(data, dtype="<f8").data)
+            return
+        for a in range(0, n, self.CHUNK):
+            fh.write(data.chunk(a, a + self.CHUNK).data)
 
 
 def exit_on_sigterm(signum, frame):

@@ -24,9 +24,10 @@ use crate::ib::{
     operator_fingerprint, required_uniform_box, IbError, IbKey, IbSystem, ImmersedBoundary,
     ImmersedBoundaryParams,
 };
+use crate::operators::Operators;
 use crate::params::{cfl_dt, design_space_dt, DomainParams, FluidParams, FreeStream, Resolution};
-use crate::scheme::SchemeKind;
-use crate::simulation::{FluidState, Simulation, StepInfo};
+use crate::scheme::{Scheme, SchemeKind};
+use crate::simulation::{stage_coefs, FluidState, Simulation, StepInfo};
 
 /// The coarsest uniform spacing the plate accepts: ten cells per chord.
 pub const H_MAX: f64 = 0.1;
@@ -322,7 +323,7 @@ pub struct PlateRun {
     pub body: Body,
     pub sim: Simulation,
     record: Arc<Mutex<ForceRecord>>,
-    systems: Vec<(String, Vec<f64>)>,
+    systems: Vec<(String, Arc<Vec<f64>>)>,
     pub setup: SetupInfo,
 }
 
@@ -342,42 +343,53 @@ pub struct Checkpoint {
 impl PlateRun {
     /// Sets up a run. `cached` holds factors of earlier runs (matched by key; others are
     /// ignored); the force systems not found there are built and factorised.
-    pub fn new(case: PlateCase, cached: &[Factor]) -> Result<PlateRun, CaseError> {
+    ///
+    /// The force systems are made (or read) before the fluid's work arrays exist, and a
+    /// cached factor's data is moved, not copied, so the run's peak memory is the
+    /// larger of the square force system being factorised and the running fluid with
+    /// its packed factor.
+    pub fn new(case: PlateCase, cached: Vec<Factor>) -> Result<PlateRun, CaseError> {
         case.validate()?;
         let t0 = std::time::Instant::now();
         let grid = case.grid()?;
         let params = case.fluid_params(&grid);
         let body = Body::flat_plate(&case.plate(), case.domain.h)?;
-        let mut sim = Simulation::new(&grid, params)?;
+        let ops = Operators::new(&grid);
+        let fdm = Simulation::solver(&ops, &params)?;
         let fluid_setup_s = t0.elapsed().as_secs_f64();
         let t1 = std::time::Instant::now();
-        let coefs = sim.stage_coefs();
+        let coefs = stage_coefs(&Scheme::new(params.scheme), &params);
         let keys = ImmersedBoundary::keys(&grid, &body, case.kernel, &coefs);
+        let mut cached = cached;
         let mut found = Vec::with_capacity(coefs.len());
         for (coef, key) in coefs.iter().zip(&keys) {
             let hex = key.to_hex();
-            if let Some((_, data)) = cached.iter().find(|(k, _)| *k == hex) {
+            if let Some(i) = cached.iter().position(|(k, _)| *k == hex) {
+                let (_, data) = cached.swap_remove(i);
                 let fp = operator_fingerprint(&grid, *coef);
                 let sys = IbSystem::from_factor(&grid, &body, case.kernel, fp, key, data)
                     .map_err(|e| CaseError::Cache(e.to_string()))?;
                 found.push((*coef, sys));
             }
         }
+        drop(cached);
         let from_cache = found.len() == coefs.len();
         let ib = if from_cache {
-            ImmersedBoundary::from_systems(&sim.ops, &body, case.kernel, found)?
+            ImmersedBoundary::from_systems(&ops, &body, case.kernel, found)?
         } else {
+            drop(found);
             let p = ImmersedBoundaryParams {
                 kernel: case.kernel,
                 ..Default::default()
             };
-            ImmersedBoundary::build(&sim.ops, &sim.fdm(), &coefs, &body, &p)?
+            ImmersedBoundary::build(&ops, &fdm, &coefs, &body, &p)?
         };
         let factors = ib
             .systems()
             .iter()
-            .map(|(_, s)| (s.key().to_hex(), s.factor_data()))
+            .map(|(_, s)| (s.key().to_hex(), s.factor_data().clone()))
             .collect();
+        let mut sim = Simulation::with_solver(ops, fdm, params)?;
         let record = ib.record();
         sim.set_forcing(Box::new(ib));
         let ib_setup_s = t1.elapsed().as_secs_f64();
@@ -410,17 +422,13 @@ impl PlateRun {
         let grid = case.grid()?;
         let params = case.fluid_params(&grid);
         let body = Body::flat_plate(&case.plate(), case.domain.h)?;
-        let sim = Simulation::new(&grid, params)?;
-        Ok(ImmersedBoundary::keys(
-            &grid,
-            &body,
-            case.kernel,
-            &sim.stage_coefs(),
-        ))
+        let coefs = stage_coefs(&Scheme::new(params.scheme), &params);
+        Ok(ImmersedBoundary::keys(&grid, &body, case.kernel, &coefs))
     }
 
-    /// The factorised force systems, for a cache.
-    pub fn factors(&self) -> &[Factor] {
+    /// The factorised force systems, for a cache: each key (hex) and its data (shared
+    /// with the running system, see [`IbSystem::factor_data`]).
+    pub fn factors(&self) -> &[(String, Arc<Vec<f64>>)] {
         &self.systems
     }
 

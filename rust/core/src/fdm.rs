@@ -154,6 +154,8 @@ pub struct FdmSolver {
     /// The interior-edge layout the solver works on.
     pub layout: Layout,
     pub params: FdmParams,
+    /// Line pivots of the operators given to [`FdmSolver::prepare`].
+    lines: Vec<LineFactors>,
 }
 
 /// Work arrays of a solve, sized once for given input/output layouts and batch size.
@@ -164,13 +166,45 @@ pub struct FdmWorkspace {
 }
 
 impl FdmWorkspace {
-    /// Buffers for solves of up to `rhs` right-hand sides at once.
+    /// Buffers for solves of up to `rhs` right-hand sides at once, of any layouts.
     pub fn new(solver: &FdmSolver, rhs: usize) -> FdmWorkspace {
         let m = solver.layout.blocks.iter().map(|b| b.len()).max().unwrap() * rhs.max(1);
         FdmWorkspace {
             buf: [vec![0.0; m], vec![0.0; m], vec![0.0; m]],
             rhs: rhs.max(1),
         }
+    }
+
+    /// Buffers for batches of up to `rhs` right-hand sides from `box_l` to `box_l` (the
+    /// force-system build): two arrays of the spectral size of the box's z-range per
+    /// right-hand side, and one component for a single right-hand side.
+    pub fn for_box_batches(solver: &FdmSolver, box_l: &Layout, rhs: usize) -> FdmWorkspace {
+        let rhs = rhs.max(1);
+        let single = solver.layout.blocks.iter().map(|b| b.len()).max().unwrap();
+        let spec = (0..3)
+            .map(|c| {
+                let f = solver.layout.blocks[c].shape;
+                f[0] * f[1] * box_l.blocks[c].shape[2]
+            })
+            .max()
+            .unwrap();
+        let m = (spec * rhs).max(single);
+        FdmWorkspace {
+            buf: [vec![0.0; m], vec![0.0; m], vec![0.0; single]],
+            rhs,
+        }
+    }
+
+    /// Bytes per right-hand side that [`FdmWorkspace::for_box_batches`] needs.
+    pub fn box_batch_bytes(solver: &FdmSolver, box_l: &Layout) -> usize {
+        let spec = (0..3)
+            .map(|c| {
+                let f = solver.layout.blocks[c].shape;
+                f[0] * f[1] * box_l.blocks[c].shape[2]
+            })
+            .max()
+            .unwrap();
+        16 * spec
     }
     /// Largest batch these buffers hold.
     pub fn max_rhs(&self) -> usize {
@@ -298,117 +332,537 @@ fn best_order2(from: [usize; 3], to: [usize; 3]) -> ([usize; 2], f64) {
     }
 }
 
-/// Copies z-planes `lo..lo+n` of `src` (`nz` planes per right-hand side) into `dst`.
-fn restrict_z(
-    src: &[f64],
-    dst: &mut [f64],
-    plane: usize,
-    nz: usize,
-    lo: usize,
-    n: usize,
-    m: usize,
-) {
-    for r in 0..m {
-        for k in 0..n {
-            let s = (r * nz + lo + k) * plane;
-            let d = (r * n + k) * plane;
-            dst[d..d + plane].copy_from_slice(&src[s..s + plane]);
+/// The Thomas pivots of the z-lines of one component for one operator `K(a, b)`: for
+/// every spectral pair `(p, q)` and plane `k`, the reciprocal pivots of `T1 = mu B + M`
+/// (`inv1`) and of `T2 = (a + b mu) B + b M` (`inv2`), laid out `[q][k][p]` so that one
+/// x-row of lines reads one contiguous block. They depend on the operator only, so a
+/// solver keeps them for the operators of a run ([`FdmSolver::prepare`]) and the line
+/// solves of every step need no division.
+#[derive(Clone, Debug)]
+struct LinePivots {
+    inv1: Vec<f64>,
+    inv2: Vec<f64>,
+}
+
+/// The pivots of all three components for one operator.
+#[derive(Clone, Debug)]
+struct LineFactors {
+    coef: KCoef,
+    comp: [LinePivots; 3],
+}
+
+/// The coefficients of one z-line problem: the 1-D operator along z and the spectral
+/// shifts `lambda_x[p] + lambda_y[q]`.
+struct ZLines<'a> {
+    coef: KCoef,
+    lx: &'a [f64],
+    ly: &'a [f64],
+    az: &'a Axis1d,
+}
+
+impl ZLines<'_> {
+    /// `M_z`'s super-diagonal entry `(k, k + 1)` (0 past the end).
+    #[inline(always)]
+    fn off(&self, k: usize, nz: usize) -> f64 {
+        if k + 1 < nz {
+            self.az.m_off[k]
+        } else {
+            0.0
         }
+    }
+
+    /// The reciprocal pivots of row `q` (`inv1`, `inv2`: `nz x n0`, `[k][p]`).
+    #[inline(always)]
+    fn pivots_row(&self, q: usize, n0: usize, nz: usize, inv1: &mut [f64], inv2: &mut [f64]) {
+        let (bz, md, mo) = (&self.az.b, &self.az.m_diag, &self.az.m_off);
+        let (a, b) = (self.coef.a, self.coef.b);
+        let lx = &self.lx[..n0];
+        let lq = self.ly[q];
+        {
+            let (i1, i2) = (&mut inv1[..n0], &mut inv2[..n0]);
+            let (b0, m0) = (bz[0], md[0]);
+            for ((i1, i2), l) in i1.iter_mut().zip(i2.iter_mut()).zip(lx) {
+                *i1 = 1.0 / ((l + lq) * b0 + m0);
+                *i2 = 1.0 / ((a + b * (l + lq)) * b0 + b * m0);
+            }
+        }
+        for k in 1..nz {
+            let (p1, c1) = inv1[(k - 1) * n0..(k + 1) * n0].split_at_mut(n0);
+            let (p2, c2) = inv2[(k - 1) * n0..(k + 1) * n0].split_at_mut(n0);
+            let (o, on, bk, mk) = (mo[k - 1], self.off(k - 1, nz), bz[k], md[k]);
+            let (o2, on2, mk2) = (b * mo[k - 1], b * self.off(k - 1, nz), b * md[k]);
+            for (((((c1, c2), p1), p2), l), _) in c1
+                .iter_mut()
+                .zip(c2.iter_mut())
+                .zip(p1.iter())
+                .zip(p2.iter())
+                .zip(lx)
+                .zip(0..n0)
+            {
+                // The previous row's modified super-diagonal, exactly as the sweep forms it.
+                let (cp1, cp2) = (on * *p1, on2 * *p2);
+                *c1 = 1.0 / ((l + lq) * bk + mk - o * cp1);
+                *c2 = 1.0 / ((a + b * (l + lq)) * bk + mk2 - o2 * cp2);
+            }
+        }
+    }
+}
+
+crate::wide! {
+    /// [`ZLines::pivots_row`] at the CPU's full vector width.
+    fn pivots_row_wide(z: &ZLines<'_>, q: usize, n0: usize, nz: usize, inv1: &mut [f64], inv2: &mut [f64]) {
+        z.pivots_row(q, n0, nz, inv1, inv2)
+    }
+}
+
+crate::wide! {
+    /// [`line_row_factored`] at the CPU's full vector width.
+    fn line_row_wide<'d>(
+        z: &ZLines<'_>,
+        n0: usize,
+        nz: usize,
+        inv1: &[f64],
+        inv2: &[f64],
+        row: &dyn Fn(usize) -> &'d mut [f64],
+    ) {
+        line_row_factored(z, n0, nz, inv1, inv2, row)
+    }
+}
+
+/// Row kernels of the Thomas sweeps, inlined into the [`crate::wide!`] functions that
+/// call them. Each works in blocks of [`rows::W`] entries that it loads, combines and
+/// stores as whole arrays, so the compiler vectorises a block at the CPU's width
+/// without having to prove that the rows do not overlap; the tail is the same formula
+/// one entry at a time.
+mod rows {
+    /// Entries per block (a multiple of every vector width).
+    pub const W: usize = 8;
+
+    #[inline(always)]
+    fn load(s: &[f64], i: usize) -> [f64; W] {
+        s[i..i + W].try_into().unwrap()
+    }
+
+    /// Runs `$block` for `$i` = 0, W, 2W, ... while a whole block fits in `$n`, then
+    /// `$one` for each remaining entry `$i`.
+    macro_rules! blocks {
+        ($n:expr, |$i:ident| $block:block, |$j:ident| $one:expr $(,)?) => {{
+            let n = $n;
+            let mut $i = 0;
+            while $i + W <= n {
+                $block
+                $i += W;
+            }
+            let mut $j = $i;
+            while $j < n {
+                $one;
+                $j += 1;
+            }
+        }};
+    }
+
+    /// `d = d (s inv)`.
+    #[inline(always)]
+    pub fn scale(d: &mut [f64], inv: &[f64], s: f64) {
+        let n = d.len().min(inv.len());
+        blocks!(
+            n,
+            |i| {
+                let (x, v) = (load(d, i), load(inv, i));
+                d[i..i + W]
+                    .copy_from_slice(&std::array::from_fn::<f64, W, _>(|l| x[l] * (s * v[l])));
+            },
+            |i| d[i] *= s * inv[i],
+        );
+    }
+    /// `d = (d - o dp) inv`.
+    #[inline(always)]
+    pub fn forward(d: &mut [f64], dp: &[f64], inv: &[f64], o: f64) {
+        let n = d.len().min(dp.len()).min(inv.len());
+        blocks!(
+            n,
+            |i| {
+                let (x, p, v) = (load(d, i), load(dp, i), load(inv, i));
+                d[i..i + W].copy_from_slice(&std::array::from_fn::<f64, W, _>(|l| {
+                    (x[l] - o * p[l]) * v[l]
+                }));
+            },
+            |i| d[i] = (d[i] - o * dp[i]) * inv[i],
+        );
+    }
+    /// `d = (d bk - o dp) inv`.
+    #[inline(always)]
+    pub fn forward_scaled(d: &mut [f64], dp: &[f64], inv: &[f64], o: f64, bk: f64) {
+        let n = d.len().min(dp.len()).min(inv.len());
+        blocks!(
+            n,
+            |i| {
+                let (x, p, v) = (load(d, i), load(dp, i), load(inv, i));
+                d[i..i + W].copy_from_slice(&std::array::from_fn::<f64, W, _>(|l| {
+                    (x[l] * bk - o * p[l]) * v[l]
+                }));
+            },
+            |i| d[i] = (d[i] * bk - o * dp[i]) * inv[i],
+        );
+    }
+    /// `d = d - (on inv) dn`.
+    #[inline(always)]
+    pub fn backward(d: &mut [f64], dn: &[f64], inv: &[f64], on: f64) {
+        let n = d.len().min(dn.len()).min(inv.len());
+        blocks!(
+            n,
+            |i| {
+                let (x, q, v) = (load(d, i), load(dn, i), load(inv, i));
+                d[i..i + W].copy_from_slice(&std::array::from_fn::<f64, W, _>(|l| {
+                    x[l] - on * v[l] * q[l]
+                }));
+            },
+            |i| d[i] -= on * inv[i] * dn[i],
+        );
+    }
+    /// Two systems' forward step from one right-hand side row `d`: `t = (d - o tp) i3`,
+    /// then `d = (d - o dp) i1`.
+    #[inline(always)]
+    pub fn forward2(
+        d: &mut [f64],
+        t: &mut [f64],
+        dp: &[f64],
+        tp: &[f64],
+        i1: &[f64],
+        i3: &[f64],
+        o: f64,
+    ) {
+        let n = d
+            .len()
+            .min(t.len())
+            .min(dp.len())
+            .min(tp.len())
+            .min(i1.len())
+            .min(i3.len());
+        blocks!(
+            n,
+            |i| {
+                let (x, p, r) = (load(d, i), load(dp, i), load(tp, i));
+                let (v1, v3) = (load(i1, i), load(i3, i));
+                let y3: [f64; W] = std::array::from_fn(|l| (x[l] - o * r[l]) * v3[l]);
+                let y1: [f64; W] = std::array::from_fn(|l| (x[l] - o * p[l]) * v1[l]);
+                t[i..i + W].copy_from_slice(&y3);
+                d[i..i + W].copy_from_slice(&y1);
+            },
+            |i| {
+                let x = d[i];
+                t[i] = (x - o * tp[i]) * i3[i];
+                d[i] = (x - o * dp[i]) * i1[i];
+            },
+        );
+    }
+    /// Two systems' back substitution at one row, the next rows' solutions in `a`, `b`
+    /// (updated to this row's), and `d = (a - b) s`.
+    #[inline(always)]
+    pub fn backward2(
+        d: &mut [f64],
+        t: &[f64],
+        i1: &[f64],
+        i3: &[f64],
+        a: &mut [f64],
+        b: &mut [f64],
+        o: f64,
+        s: f64,
+    ) {
+        let n = d
+            .len()
+            .min(t.len())
+            .min(i1.len())
+            .min(i3.len())
+            .min(a.len())
+            .min(b.len());
+        blocks!(
+            n,
+            |i| {
+                let (x, y, v1, v3) = (load(d, i), load(t, i), load(i1, i), load(i3, i));
+                let (pa, pb) = (load(a, i), load(b, i));
+                let y1: [f64; W] = std::array::from_fn(|l| x[l] - o * v1[l] * pa[l]);
+                let y3: [f64; W] = std::array::from_fn(|l| y[l] - o * v3[l] * pb[l]);
+                a[i..i + W].copy_from_slice(&y1);
+                b[i..i + W].copy_from_slice(&y3);
+                d[i..i + W]
+                    .copy_from_slice(&std::array::from_fn::<f64, W, _>(|l| (y1[l] - y3[l]) * s));
+            },
+            |i| {
+                let y1 = d[i] - o * i1[i] * a[i];
+                let y3 = t[i] - o * i3[i] * b[i];
+                a[i] = y1;
+                b[i] = y3;
+                d[i] = (y1 - y3) * s;
+            },
+        );
+    }
+}
+
+/// One x-row `q` of the z-lines with its reciprocal pivots (`inv1`, `inv2`, `[k][p]`):
+/// `T1 B^-1 T2 x = r` in place, by forward elimination and back substitution with `T1`,
+/// a multiplication by `B`, and the same with `T2`. `row(k)` is the row's slice of
+/// plane `k`.
+#[inline(always)]
+fn line_row_factored<'d>(
+    z: &ZLines<'_>,
+    n0: usize,
+    nz: usize,
+    inv1: &[f64],
+    inv2: &[f64],
+    row: &dyn Fn(usize) -> &'d mut [f64],
+) {
+    let (bz, mo) = (&z.az.b, &z.az.m_off);
+    let b = z.coef.b;
+    // T1: forward, then back substitution with the modified super-diagonal `on * inv`.
+    rows::scale(row(0), &inv1[..n0], 1.0);
+    for k in 1..nz {
+        rows::forward(row(k), row(k - 1), &inv1[k * n0..(k + 1) * n0], mo[k - 1]);
+    }
+    for k in (0..nz - 1).rev() {
+        rows::backward(
+            row(k),
+            row(k + 1),
+            &inv1[k * n0..(k + 1) * n0],
+            z.off(k, nz),
+        );
+    }
+    // B, then T2: forward and back substitution.
+    rows::scale(row(0), &inv2[..n0], bz[0]);
+    for k in 1..nz {
+        let i = &inv2[k * n0..(k + 1) * n0];
+        rows::forward_scaled(row(k), row(k - 1), i, b * mo[k - 1], bz[k]);
+    }
+    for k in (0..nz - 1).rev() {
+        rows::backward(
+            row(k),
+            row(k + 1),
+            &inv2[k * n0..(k + 1) * n0],
+            b * z.off(k, nz),
+        );
     }
 }
 
 /// Solves, for every spectral pair `(p, q)` of the x-y planes of `data` (shape
 /// `[n0, n1, n2]`), the z-line problem `T1 B^-1 T2 x = r` in place:
 /// `T1 = mu B + M`, `T2 = (a + b mu) B + b M`, `mu = lx[p] + ly[q]` (Thomas
-/// algorithm, one x-row of lines at a time, vectorised along x); `cp` is scratch.
-fn line_solves(
-    coef: KCoef,
-    lx: &[f64],
-    ly: &[f64],
-    az: &Axis1d,
-    n: [usize; 3],
-    data: &mut [f64],
-    cp: &mut [f64],
-) {
+/// algorithm, one x-row of lines at a time, vectorised along x at the CPU's full
+/// width). With `pivots` (this component's, for `coef`) no division is done and
+/// nothing is allocated; without, each row's pivots are formed first (in a buffer of
+/// the row's size).
+fn line_solves(z: &ZLines<'_>, n: [usize; 3], data: &mut [f64], pivots: Option<&LinePivots>) {
     let plane = n[0] * n[1];
     let (n0, nz) = (n[0], n[2]);
-    let (bz, md, mo) = (&az.b, &az.m_diag, &az.m_off);
+    let row_len = n0 * nz;
     let data_ptr = SyncPtr(data.as_mut_ptr());
-    let cp_ptr = SyncPtr(cp.as_mut_ptr());
-    let (a, b) = (coef.a, coef.b);
     (0..n[1]).into_par_iter().for_each(|q| {
         // Safety: row q of every plane is touched by this iteration only.
-        let at = |p: &SyncPtr, k: usize| unsafe {
-            std::slice::from_raw_parts_mut(p.get().add(k * plane + q * n0), n0)
+        let row = |k: usize| unsafe {
+            std::slice::from_raw_parts_mut(data_ptr.get().add(k * plane + q * n0), n0)
         };
-        let lx = &lx[..n0];
-        let lq = ly[q];
-        let mo_at = |k: usize| if k + 1 < nz { mo[k] } else { 0.0 };
-        // T1 x = r: forward elimination (cp holds the modified super-diagonal).
-        {
-            let (d, c) = (at(&data_ptr, 0), at(&cp_ptr, 0));
-            let (b0, m0, on) = (bz[0], md[0], mo_at(0));
-            for ((d, c), l) in d.iter_mut().zip(c.iter_mut()).zip(lx) {
-                let inv = 1.0 / ((l + lq) * b0 + m0);
-                *c = on * inv;
-                *d *= inv;
+        match pivots {
+            Some(pv) => {
+                let r = q * row_len..(q + 1) * row_len;
+                let (inv1, inv2) = (&pv.inv1[r.clone()], &pv.inv2[r]);
+                line_row_wide(z, n0, nz, inv1, inv2, &row);
             }
-        }
-        for k in 1..nz {
-            let (d, c) = (at(&data_ptr, k), at(&cp_ptr, k));
-            let (dp, cpp) = (at(&data_ptr, k - 1), at(&cp_ptr, k - 1));
-            let (o, on, bk, mk) = (mo[k - 1], mo_at(k), bz[k], md[k]);
-            for ((((d, c), l), dp), cpp) in d
-                .iter_mut()
-                .zip(c.iter_mut())
-                .zip(lx)
-                .zip(dp.iter())
-                .zip(cpp.iter())
-            {
-                let inv = 1.0 / ((l + lq) * bk + mk - o * cpp);
-                *c = on * inv;
-                *d = (*d - o * dp) * inv;
-            }
-        }
-        for k in (0..nz - 1).rev() {
-            let (d, c, dn) = (at(&data_ptr, k), at(&cp_ptr, k), at(&data_ptr, k + 1));
-            for ((d, c), dn) in d.iter_mut().zip(c.iter()).zip(dn.iter()) {
-                *d -= c * dn;
-            }
-        }
-        // Multiply by B, then T2 x = r.
-        {
-            let (d, c) = (at(&data_ptr, 0), at(&cp_ptr, 0));
-            let (b0, m0, on) = (bz[0], b * md[0], b * mo_at(0));
-            for ((d, c), l) in d.iter_mut().zip(c.iter_mut()).zip(lx) {
-                let inv = 1.0 / ((a + b * (l + lq)) * b0 + m0);
-                *c = on * inv;
-                *d *= b0 * inv;
-            }
-        }
-        for k in 1..nz {
-            let (d, c) = (at(&data_ptr, k), at(&cp_ptr, k));
-            let (dp, cpp) = (at(&data_ptr, k - 1), at(&cp_ptr, k - 1));
-            let (o, on, bk, mk) = (b * mo[k - 1], b * mo_at(k), bz[k], b * md[k]);
-            for ((((d, c), l), dp), cpp) in d
-                .iter_mut()
-                .zip(c.iter_mut())
-                .zip(lx)
-                .zip(dp.iter())
-                .zip(cpp.iter())
-            {
-                let inv = 1.0 / ((a + b * (l + lq)) * bk + mk - o * cpp);
-                *c = on * inv;
-                *d = (*d * bk - o * dp) * inv;
-            }
-        }
-        for k in (0..nz - 1).rev() {
-            let (d, c, dn) = (at(&data_ptr, k), at(&cp_ptr, k), at(&data_ptr, k + 1));
-            for ((d, c), dn) in d.iter_mut().zip(c.iter()).zip(dn.iter()) {
-                *d -= c * dn;
+            None => {
+                let mut scratch = vec![0.0; 2 * row_len];
+                let (inv1, inv2) = scratch.split_at_mut(row_len);
+                pivots_row_wide(z, q, n0, nz, inv1, inv2);
+                line_row_wide(z, n0, nz, inv1, inv2, &row);
             }
         }
     });
+}
+
+impl ZLines<'_> {
+    /// The reciprocal Thomas pivots (`nb x n0`, `[k][p]`) of the block `[lo, lo + nb)` of
+    /// `T = (shift + mu) B + M` for row `q` (`mu = lambda_x[p] + lambda_y[q]`), with the
+    /// Schur complement of the rows outside the block folded into its first and last
+    /// diagonal entries, so that a solve with them is `R T^-1 R^T` exactly.
+    #[inline(always)]
+    fn restricted_pivots(
+        &self,
+        q: usize,
+        n0: usize,
+        nz: usize,
+        lo: usize,
+        nb: usize,
+        shift: f64,
+        inv: &mut [f64],
+    ) {
+        let (bz, md, mo) = (&self.az.b, &self.az.m_diag, &self.az.m_off);
+        let hi = lo + nb;
+        let lq = self.ly[q] + shift;
+        let lx = &self.lx[..n0];
+        // The block's diagonal, into inv (rows k - lo).
+        for k in lo..hi {
+            let (bk, mk) = (bz[k], md[k]);
+            for (d, l) in inv[(k - lo) * n0..(k - lo + 1) * n0].iter_mut().zip(lx) {
+                *d = (l + lq) * bk + mk;
+            }
+        }
+        // Elimination of the rows above (first diagonal entry) and below (last one).
+        if lo > 0 {
+            let mut piv: Vec<f64> = lx.iter().map(|l| (l + lq) * bz[0] + md[0]).collect();
+            for k in 1..lo {
+                let (bk, mk, o2) = (bz[k], md[k], mo[k - 1] * mo[k - 1]);
+                for (p, l) in piv.iter_mut().zip(lx) {
+                    *p = (l + lq) * bk + mk - o2 / *p;
+                }
+            }
+            let o2 = mo[lo - 1] * mo[lo - 1];
+            for (d, p) in inv[..n0].iter_mut().zip(&piv) {
+                *d -= o2 / p;
+            }
+        }
+        if hi < nz {
+            let last = nz - 1;
+            let mut piv: Vec<f64> = lx.iter().map(|l| (l + lq) * bz[last] + md[last]).collect();
+            for k in (hi..last).rev() {
+                let (bk, mk, o2) = (bz[k], md[k], mo[k] * mo[k]);
+                for (p, l) in piv.iter_mut().zip(lx) {
+                    *p = (l + lq) * bk + mk - o2 / *p;
+                }
+            }
+            let o2 = mo[hi - 1] * mo[hi - 1];
+            for (d, p) in inv[(nb - 1) * n0..nb * n0].iter_mut().zip(&piv) {
+                *d -= o2 / p;
+            }
+        }
+        // Forward elimination of the block: reciprocal pivots.
+        for d in inv[..n0].iter_mut() {
+            *d = 1.0 / *d;
+        }
+        for k in 1..nb {
+            let o2 = mo[lo + k - 1] * mo[lo + k - 1];
+            let (prev, cur) = inv[(k - 1) * n0..(k + 1) * n0].split_at_mut(n0);
+            for (d, p) in cur.iter_mut().zip(prev.iter()) {
+                *d = 1.0 / (*d - o2 * p);
+            }
+        }
+    }
+}
+
+crate::wide! {
+    /// The z-lines of y mode `q` of every right-hand side of a restricted batch (see
+    /// [`FdmSolver::batch_restricted`]): right-hand side `r` is `data[r spec..]` laid out
+    /// `[p][k][q]` (`n0` x modes, the box's z-range `[lo, lo + nb)` of lines `nz` long),
+    /// non-zero on the planes `ranges[r]` only; `scratch` holds `3 nb n0 + 2 n0`.
+    fn restricted_lines(
+        z: &ZLines<'_>,
+        q: usize,
+        dims: [usize; 5],
+        ranges: &[(usize, usize)],
+        data: SyncPtr,
+        scratch: &mut [f64],
+    ) {
+        let [n0, nz, lo, nb, spec] = dims;
+        let (inv, tmp) = scratch.split_at_mut(2 * nb * n0);
+        let (inv1, inv3) = inv.split_at_mut(nb * n0);
+        let two = z.coef.b > 0.0;
+        z.restricted_pivots(q, n0, nz, lo, nb, 0.0, inv1);
+        if two {
+            z.restricted_pivots(q, n0, nz, lo, nb, z.coef.a / z.coef.b, inv3);
+        }
+        let inv_a = 1.0 / z.coef.a;
+        let off = &z.az.m_off[lo..];
+        let (t, prev) = tmp.split_at_mut(nb * n0);
+        let (p1, p3) = prev.split_at_mut(n0);
+        for (r, &(k0, k1)) in ranges.iter().enumerate() {
+            if k0 >= k1 {
+                continue;
+            }
+            // Safety: block q of right-hand side r is touched by this task only.
+            let block = unsafe {
+                std::slice::from_raw_parts_mut(data.get().add(r * spec + q * nb * n0), nb * n0)
+            };
+            // Forward elimination: the rows below k0 stay zero.
+            block[..k0 * n0].fill(0.0);
+            if !two {
+                let (d0, rest) = block[k0 * n0..].split_at_mut(n0);
+                rows::scale(d0, &inv1[k0 * n0..(k0 + 1) * n0], 1.0);
+                let mut prev_row: &mut [f64] = d0;
+                for (j, d) in rest.chunks_exact_mut(n0).enumerate() {
+                    let k = k0 + 1 + j;
+                    if k >= k1 {
+                        d.fill(0.0);
+                    }
+                    rows::forward(d, prev_row, &inv1[k * n0..(k + 1) * n0], off[k - 1]);
+                    prev_row = d;
+                }
+                for k in (0..nb - 1).rev() {
+                    let (a, b) = block[k * n0..(k + 2) * n0].split_at_mut(n0);
+                    rows::backward(a, b, &inv1[k * n0..(k + 1) * n0], off[k]);
+                }
+                for d in block.iter_mut() {
+                    *d *= inv_a;
+                }
+                continue;
+            }
+            // Both systems in one pass each way: T1 in the block, T3 in `t`.
+            {
+                let (d, t0) = (&mut block[k0 * n0..(k0 + 1) * n0], &mut t[k0 * n0..(k0 + 1) * n0]);
+                t0.copy_from_slice(d);
+                rows::scale(t0, &inv3[k0 * n0..(k0 + 1) * n0], 1.0);
+                rows::scale(d, &inv1[k0 * n0..(k0 + 1) * n0], 1.0);
+            }
+            for k in k0 + 1..nb {
+                let (i1, i3) = (&inv1[k * n0..(k + 1) * n0], &inv3[k * n0..(k + 1) * n0]);
+                let (tp, tk) = t.split_at_mut(k * n0);
+                let (tk, tp) = (&mut tk[..n0], &tp[(k - 1) * n0..]);
+                let (dp, dk) = block.split_at_mut(k * n0);
+                let (dk, dp) = (&mut dk[..n0], &dp[(k - 1) * n0..]);
+                if k >= k1 {
+                    dk.fill(0.0);
+                }
+                rows::forward2(dk, tk, dp, tp, i1, i3, off[k - 1]);
+            }
+            if k0 > 0 {
+                t[..k0 * n0].fill(0.0);
+            }
+            // Back substitution of both, keeping the next rows' solutions in p1, p3, and
+            // the difference (T1^-1 - T3^-1) r / a in the block.
+            {
+                let k = nb - 1;
+                let d = &mut block[k * n0..(k + 1) * n0];
+                p1.copy_from_slice(d);
+                p3.copy_from_slice(&t[k * n0..(k + 1) * n0]);
+                for ((d, a), b) in d.iter_mut().zip(p1.iter()).zip(p3.iter()) {
+                    *d = (a - b) * inv_a;
+                }
+            }
+            for k in (0..nb - 1).rev() {
+                let (i1, i3) = (&inv1[k * n0..(k + 1) * n0], &inv3[k * n0..(k + 1) * n0]);
+                let tk = &t[k * n0..(k + 1) * n0];
+                rows::backward2(&mut block[k * n0..(k + 1) * n0], tk, i1, i3, p1, p3, off[k], inv_a);
+            }
+        }
+    }
+}
+
+crate::wide! {
+    /// The range `[k0, k1)` of the planes of `plane` entries of `x` that hold a non-zero
+    /// (`k0 >= k1` if none does).
+    fn nonzero_planes(x: &[f64], plane: usize) -> (usize, usize) {
+        let nz = |p: &[f64]| p.iter().fold(0.0f64, |a, v| a + v.abs()) != 0.0;
+        let n = x.len() / plane.max(1);
+        let k0 = (0..n).find(|&k| nz(&x[k * plane..(k + 1) * plane])).unwrap_or(n);
+        let k1 = (k0..n)
+            .rev()
+            .find(|&k| nz(&x[k * plane..(k + 1) * plane]))
+            .map_or(k0, |k| k + 1);
+        (k0, k1)
+    }
+}
+
+crate::wide! {
+    /// Whether every entry is finite (`x - x` is 0 for finite `x`, NaN otherwise).
+    pub(crate) fn all_finite(v: &[f64]) -> bool {
+        v.chunks(64)
+            .all(|c| c.iter().fold(0.0, |acc, x| acc + (x - x)) == 0.0)
+    }
 }
 
 /// A raw pointer shared by the line-solve rows (each writes a disjoint range).
@@ -474,7 +928,44 @@ impl FdmSolver {
             axes: axes.try_into().unwrap(),
             layout: ops.edges,
             params,
+            lines: Vec::new(),
         })
+    }
+
+    /// Keeps the z-line pivots of the operators `coefs` (a run's stage operators), so
+    /// that their solves do no division and allocate nothing: two numbers per interior
+    /// edge and operator.
+    pub fn prepare(&mut self, coefs: &[KCoef]) {
+        for &coef in coefs {
+            if self.lines.iter().any(|f| f.coef == coef) {
+                continue;
+            }
+            let comp = std::array::from_fn(|c| {
+                let full = self.layout.blocks[c].shape;
+                let (n0, n1, nz) = (full[0], full[1], full[2]);
+                let ax = &self.axes[c];
+                let z = ZLines {
+                    coef,
+                    lx: &ax[0].lambda,
+                    ly: &ax[1].lambda,
+                    az: &ax[2],
+                };
+                let row = n0 * nz;
+                let mut inv1 = vec![0.0; row * n1];
+                let mut inv2 = vec![0.0; row * n1];
+                inv1.par_chunks_mut(row)
+                    .zip(inv2.par_chunks_mut(row))
+                    .enumerate()
+                    .for_each(|(q, (i1, i2))| pivots_row_wide(&z, q, n0, nz, i1, i2));
+                LinePivots { inv1, inv2 }
+            });
+            self.lines.push(LineFactors { coef, comp });
+        }
+    }
+
+    /// The operators [`FdmSolver::prepare`] was given.
+    pub fn prepared(&self) -> Vec<KCoef> {
+        self.lines.iter().map(|f| f.coef).collect()
     }
 
     fn par(&self) -> Par {
@@ -525,13 +1016,16 @@ impl FdmSolver {
     /// three components in order), `out` `m` vectors of layout `out_l`; both layouts
     /// must lie inside the interior edges (e.g. [`FdmSolver::layout`] itself, or
     /// [`Layout::box_edges`]). Entries of the full right-hand side outside `in_l` are
-    /// taken as zero. Does not allocate.
+    /// taken as zero. Does not allocate for one right-hand side of a prepared operator
+    /// ([`FdmSolver::prepare`]).
     ///
     /// Per component: dense transforms `V^T` along x and y (restricted to the input
     /// rows), then along z, per spectral pair `(p, q)` with `mu = lambda_x + lambda_y`,
     /// the line problem `T1 B_z^-1 T2 s = r` with the tridiagonals
     /// `T1 = mu B_z + M_z`, `T2 = (a + b mu) B_z + b M_z` (two Thomas sweeps, exact),
-    /// then `V` along y and x (restricted to the output rows).
+    /// then `V` along y and x (restricted to the output rows). A batch (`m > 1`) whose
+    /// input and output share one z-range solves only that range of each line, exactly
+    /// (see [`FdmSolver::batch_restricted`]).
     pub fn solve_blocks(
         &self,
         coef: KCoef,
@@ -556,122 +1050,28 @@ impl FdmSolver {
             coef.a,
             "need a, b >= 0, not both 0",
         )?;
-        let par = self.par();
         let mut flops = 0.0;
         for c in 0..3 {
             let (ilo, ishape) = self.ranges(in_l, c)?;
             let (olo, oshape) = self.ranges(out_l, c)?;
-            let full = self.layout.blocks[c].shape;
-            let ax = &self.axes[c];
-            let [b0, b1, b2] = &mut work.buf;
-            let ilen = ishape[0] * ishape[1] * ishape[2];
-            let olen = oshape[0] * oshape[1] * oshape[2];
-            let in_off = in_l.blocks[c].offset;
-            let out_off = out_l.blocks[c].offset;
-            if m > 1 {
-                flops += self.component_batch(coef, c, in_l, rhs, out_l, out, m, work, par);
+            let same_z = ilo[2] == olo[2] && ishape[2] == oshape[2];
+            if m > 1 && coef.a > 0.0 && same_z {
+                flops += self.batch_restricted(coef, c, in_l, rhs, out_l, out, m, work)?;
                 continue;
             }
-            let direct = m == 1;
-            // (1) Forward V^T along x and y; the data ends in b1 with shape
-            // [n0, n1, ishape2] x m.
-            let mid = [full[0], full[1], ishape[2]];
-            let (order, f1) = best_order2(ishape, mid);
-            {
-                let src: &[f64] = if direct {
-                    &rhs[in_off..in_off + ilen]
-                } else {
-                    for r in 0..m {
-                        let s = r * in_l.len + in_off;
-                        b1[r * ilen..(r + 1) * ilen].copy_from_slice(&rhs[s..s + ilen]);
-                    }
-                    &b1[..]
-                };
-                let mut shape = ishape;
-                let d = order[0];
-                let a = ax[d].vt.as_ref().submatrix(0, ilo[d], full[d], ishape[d]);
-                apply_axis(a, d, src, shape, m, b0, false, par);
-                shape[d] = full[d];
-                let d = order[1];
-                let a = ax[d].vt.as_ref().submatrix(0, ilo[d], full[d], ishape[d]);
-                apply_axis(a, d, b0, shape, m, b1, false, par);
-            }
-            // (2) Embed the z-range into full lines (b1 -> b0 if restricted).
-            let plane = full[0] * full[1];
-            let zfull = ishape[2] == full[2];
-            let (lines, scratch): (&mut [f64], &mut [f64]) = if zfull {
-                (&mut b1[..plane * full[2] * m], &mut b0[..])
-            } else {
-                let dst = &mut b0[..plane * full[2] * m];
-                dst.fill(0.0);
-                for r in 0..m {
-                    for k in 0..ishape[2] {
-                        let sidx = (r * ishape[2] + k) * plane;
-                        let didx = (r * full[2] + ilo[2] + k) * plane;
-                        dst[didx..didx + plane].copy_from_slice(&b1[sidx..sidx + plane]);
-                    }
-                }
-                (dst, &mut b2[..])
-            };
-            // (3) Tridiagonal line solves along z, per right-hand side.
-            let (lx, ly) = (&ax[0].lambda, &ax[1].lambda);
-            let az = &ax[2];
             for r in 0..m {
-                let block = &mut lines[r * plane * full[2]..(r + 1) * plane * full[2]];
-                let cp = &mut scratch[r * plane * full[2]..(r + 1) * plane * full[2]];
-                line_solves(coef, lx, ly, az, full, block, cp);
+                flops += self.component_single(
+                    coef,
+                    c,
+                    in_l,
+                    &rhs[r * in_l.len..(r + 1) * in_l.len],
+                    out_l,
+                    &mut out[r * out_l.len..(r + 1) * out_l.len],
+                    work,
+                )?;
             }
-            flops += (16.0 * plane as f64 * full[2] as f64) * m as f64;
-            // (4) Restrict the z-range to the output (into b2 or b1), then V along y, x.
-            let (order2, f2) = best_order2([full[0], full[1], oshape[2]], oshape);
-            {
-                let zout_full = oshape[2] == full[2];
-                let (src, free_a, free_b): (&[f64], &mut [f64], &mut [f64]) = if zfull {
-                    // Data in b1; b0 is scratch (cp), b2 free.
-                    if zout_full {
-                        (&b1[..], &mut b0[..], &mut b2[..])
-                    } else {
-                        restrict_z(&b1[..], b2, plane, full[2], olo[2], oshape[2], m);
-                        (&b2[..], &mut b0[..], &mut b1[..])
-                    }
-                } else {
-                    // Data in b0; b2 is scratch, b1 free.
-                    if zout_full {
-                        (&b0[..], &mut b1[..], &mut b2[..])
-                    } else {
-                        restrict_z(&b0[..], b1, plane, full[2], olo[2], oshape[2], m);
-                        (&b1[..], &mut b2[..], &mut b0[..])
-                    }
-                };
-                let mut shape = [full[0], full[1], oshape[2]];
-                let d = order2[0];
-                let a = ax[d].v.as_ref().submatrix(olo[d], 0, oshape[d], full[d]);
-                apply_axis(a, d, src, shape, m, free_a, false, par);
-                shape[d] = oshape[d];
-                let d = order2[1];
-                let a = ax[d].v.as_ref().submatrix(olo[d], 0, oshape[d], full[d]);
-                if direct {
-                    apply_axis(
-                        a,
-                        d,
-                        free_a,
-                        shape,
-                        m,
-                        &mut out[out_off..out_off + olen],
-                        false,
-                        par,
-                    );
-                } else {
-                    apply_axis(a, d, free_a, shape, m, free_b, false, par);
-                    for r in 0..m {
-                        let s = r * out_l.len + out_off;
-                        out[s..s + olen].copy_from_slice(&free_b[r * olen..(r + 1) * olen]);
-                    }
-                }
-            }
-            flops += (f1 + f2) * m as f64;
         }
-        if self.params.check_finite && out.iter().any(|x| !x.is_finite()) {
+        if self.params.check_finite && !all_finite(out) {
             return Err(SolverError::NonFinite {
                 field: "K^-1 solution",
                 step: 0,
@@ -681,10 +1081,130 @@ impl FdmSolver {
         Ok(SolveInfo { flops, rhs: m })
     }
 
-    /// Component `c` of a batched solve (`m > 1`): the x transforms act on the whole
-    /// batch (box-sized data), the y transforms and z-line solves one right-hand side
-    /// at a time so that the full-size intermediates stay in cache. Returns the flops.
-    fn component_batch(
+    /// The prepared line pivots of component `c` for `coef`, if any.
+    fn pivots(&self, coef: KCoef, c: usize) -> Option<&LinePivots> {
+        self.lines
+            .iter()
+            .find(|f| f.coef == coef)
+            .map(|f| &f.comp[c])
+    }
+
+    /// Component `c` of one right-hand side (`rhs` of layout `in_l`, `out` of `out_l`),
+    /// through full z-lines. Returns the flops.
+    fn component_single(
+        &self,
+        coef: KCoef,
+        c: usize,
+        in_l: &Layout,
+        rhs: &[f64],
+        out_l: &Layout,
+        out: &mut [f64],
+        work: &mut FdmWorkspace,
+    ) -> Result<f64, SolverError> {
+        let par = self.par();
+        let (ilo, ishape) = self.ranges(in_l, c)?;
+        let (olo, oshape) = self.ranges(out_l, c)?;
+        let full = self.layout.blocks[c].shape;
+        let ax = &self.axes[c];
+        let plane = full[0] * full[1];
+        let nfull = plane * full[2];
+        let [b0, b1, b2] = &mut work.buf;
+        let have = b0.len().min(b1.len()).min(b2.len());
+        require(
+            have >= nfull,
+            "workspace length",
+            have as f64,
+            "smaller than a component",
+        )?;
+        let ilen = ishape[0] * ishape[1] * ishape[2];
+        let olen = oshape[0] * oshape[1] * oshape[2];
+        let in_off = in_l.blocks[c].offset;
+        let out_off = out_l.blocks[c].offset;
+        // (1) Forward V^T along x and y; the data ends in b1 with shape [n0, n1, ishape2].
+        let mid = [full[0], full[1], ishape[2]];
+        let (order, f1) = best_order2(ishape, mid);
+        {
+            let mut shape = ishape;
+            let d = order[0];
+            let a = ax[d].vt.as_ref().submatrix(0, ilo[d], full[d], ishape[d]);
+            apply_axis(a, d, &rhs[in_off..in_off + ilen], shape, 1, b0, false, par);
+            shape[d] = full[d];
+            let d = order[1];
+            let a = ax[d].vt.as_ref().submatrix(0, ilo[d], full[d], ishape[d]);
+            apply_axis(a, d, b0, shape, 1, b1, false, par);
+        }
+        // (2) Embed the z-range into full lines (b1 -> b0 if restricted).
+        let zin_full = ishape[2] == full[2];
+        let zout_full = oshape[2] == full[2];
+        if !zin_full {
+            b0[..nfull].fill(0.0);
+            b0[ilo[2] * plane..(ilo[2] + ishape[2]) * plane]
+                .copy_from_slice(&b1[..plane * ishape[2]]);
+        }
+        // (3) Tridiagonal line solves along z.
+        let z = ZLines {
+            coef,
+            lx: &ax[0].lambda,
+            ly: &ax[1].lambda,
+            az: &ax[2],
+        };
+        {
+            let lines = if zin_full {
+                &mut b1[..nfull]
+            } else {
+                &mut b0[..nfull]
+            };
+            line_solves(&z, full, lines, self.pivots(coef, c));
+        }
+        let line_flops = 16.0 * nfull as f64;
+        // (4) Restrict the z-range to the output (into b2), then V along y, x.
+        let zr = olo[2] * plane..(olo[2] + oshape[2]) * plane;
+        let (src, tmp): (&[f64], &mut [f64]) = match (zin_full, zout_full) {
+            (true, true) => (&b1[..nfull], &mut b0[..]),
+            (false, true) => (&b0[..nfull], &mut b1[..]),
+            (true, false) => {
+                b2[..zr.len()].copy_from_slice(&b1[zr.clone()]);
+                (&b2[..zr.len()], &mut b0[..])
+            }
+            (false, false) => {
+                b2[..zr.len()].copy_from_slice(&b0[zr.clone()]);
+                (&b2[..zr.len()], &mut b1[..])
+            }
+        };
+        let (order2, f2) = best_order2([full[0], full[1], oshape[2]], oshape);
+        let mut shape = [full[0], full[1], oshape[2]];
+        let d = order2[0];
+        let a = ax[d].v.as_ref().submatrix(olo[d], 0, oshape[d], full[d]);
+        apply_axis(a, d, src, shape, 1, tmp, false, par);
+        shape[d] = oshape[d];
+        let d = order2[1];
+        let a = ax[d].v.as_ref().submatrix(olo[d], 0, oshape[d], full[d]);
+        apply_axis(
+            a,
+            d,
+            tmp,
+            shape,
+            1,
+            &mut out[out_off..out_off + olen],
+            false,
+            par,
+        );
+        Ok(f1 + f2 + line_flops)
+    }
+
+    /// Component `c` of a batch of `m > 1` right-hand sides whose input and output share
+    /// the z-range `[lo, hi)` (the box of the force-system build): all transforms act on
+    /// the whole batch, and each z-line is solved on `[lo, hi)` only, exactly.
+    ///
+    /// For `a > 0` the line operator's inverse splits into partial fractions,
+    /// `(T1 B^-1 T2)^-1 = (T1^-1 - T3^-1) / a` with `T3 = (a / b + mu) B + M` (both sides
+    /// are `V diag(1 / ((mu + l)(a + b mu + b l))) V^T` in the z eigenbasis; for `b = 0`
+    /// only `T1^-1 / a` remains), and the restriction of the inverse of a tridiagonal `T`
+    /// to a range is the inverse of the range's tridiagonal block whose first and last
+    /// diagonal entries lose `T_{lo,lo-1}^2 / P_{lo-1}` and `T_{hi-1,hi}^2 / Q_hi`, with
+    /// `P` the pivots of eliminating from the first row down and `Q` from the last row up
+    /// (the Schur complement of the rows outside the range). Returns the flops.
+    fn batch_restricted(
         &self,
         coef: KCoef,
         c: usize,
@@ -694,77 +1214,125 @@ impl FdmSolver {
         out: &mut [f64],
         m: usize,
         work: &mut FdmWorkspace,
-        par: Par,
-    ) -> f64 {
-        let (ilo, ishape) = self.ranges(in_l, c).expect("checked by the caller");
-        let (olo, oshape) = self.ranges(out_l, c).expect("checked by the caller");
+    ) -> Result<f64, SolverError> {
+        let par = self.par();
+        let (ilo, ishape) = self.ranges(in_l, c)?;
+        let (olo, oshape) = self.ranges(out_l, c)?;
         let full = self.layout.blocks[c].shape;
         let ax = &self.axes[c];
-        let [b0, b1, b2] = &mut work.buf;
+        let nb = ishape[2];
+        let spec = full[0] * full[1] * nb;
+        let [b0, b1, _] = &mut work.buf;
+        let have = b0.len().min(b1.len());
+        require(
+            have >= spec * m,
+            "batch workspace length",
+            have as f64,
+            "too small for the batch",
+        )?;
         let ilen = ishape[0] * ishape[1] * ishape[2];
         let olen = oshape[0] * oshape[1] * oshape[2];
         let (in_off, out_off) = (in_l.blocks[c].offset, out_l.blocks[c].offset);
-        let plane = full[0] * full[1];
-        let nfull = plane * full[2];
-        // Gather, then V_x^T on the whole batch: b1 -> b0, shape [n0, i1, i2] x m.
-        for r in 0..m {
-            let s = r * in_l.len + in_off;
-            b1[r * ilen..(r + 1) * ilen].copy_from_slice(&rhs[s..s + ilen]);
-        }
-        let a = ax[0].vt.as_ref().submatrix(0, ilo[0], full[0], ishape[0]);
-        apply_axis(a, 0, b1, ishape, m, b0, false, par);
-        let mut flops = 2.0 * (full[0] * ilen * m) as f64;
-        let s_in = [full[0], ishape[1], ishape[2]];
-        let len_in = s_in[0] * s_in[1] * s_in[2];
-        let s_out = [full[0], oshape[1], oshape[2]];
-        let len_out = s_out[0] * s_out[1] * s_out[2];
-        let (t1, rest) = b2.split_at_mut(nfull);
-        let (t2, rest) = rest.split_at_mut(nfull);
-        let t3 = &mut rest[..nfull];
-        for r in 0..m {
-            // V_y^T: [n0, i1, i2] -> [n0, n1, i2] (t1), embed into full lines (t2).
-            let ay = ax[1].vt.as_ref().submatrix(0, ilo[1], full[1], ishape[1]);
-            apply_axis(
-                ay,
-                1,
-                &b0[r * len_in..(r + 1) * len_in],
-                s_in,
-                1,
-                t1,
-                false,
-                par,
-            );
-            t2.fill(0.0);
-            t2[ilo[2] * plane..(ilo[2] + ishape[2]) * plane]
-                .copy_from_slice(&t1[..plane * ishape[2]]);
-            line_solves(coef, &ax[0].lambda, &ax[1].lambda, &ax[2], full, t2, t3);
-            // Restrict the z-range, V_y: [n0, n1, o2] -> [n0, o1, o2] into b1 slot r.
-            let zr = &t2[olo[2] * plane..(olo[2] + oshape[2]) * plane];
-            let ay = ax[1].v.as_ref().submatrix(olo[1], 0, oshape[1], full[1]);
-            apply_axis(
-                ay,
-                1,
-                zr,
-                [full[0], full[1], oshape[2]],
-                1,
-                &mut b1[r * len_out..(r + 1) * len_out],
-                false,
-                par,
-            );
-        }
-        flops += m as f64
-            * (2.0 * (full[0] * ishape[1] * ishape[2] * full[1]) as f64
-                + 16.0 * nfull as f64
-                + 2.0 * (full[0] * full[1] * oshape[2] * oshape[1]) as f64);
-        // V_x on the whole batch: b1 -> b0, then scatter.
+        // Spectral data of right-hand side r: slot r of b1, laid out [p][k][q] (x mode
+        // fastest, then the box's z-planes, then the y mode), so that one y mode's lines
+        // are contiguous for the z stage.
+        let (n0, n1, nz) = (full[0], full[1], full[2]);
+        let col = n0 * nb;
+        // V_x^T and V_y^T per right-hand side (in parallel), on the z-planes where it is
+        // not zero only (a force-system column is the curl of one point's stencil: a few
+        // planes of the box); b0: scratch.
+        let plane_in = ishape[0] * ishape[1];
+        let (ax_t, ay_t) = (
+            ax[0].vt.as_ref().submatrix(0, ilo[0], full[0], ishape[0]),
+            ax[1].vt.as_ref().submatrix(0, ilo[1], full[1], ishape[1]),
+        );
+        let mut ranges = vec![(0usize, 0usize); m];
+        let fwd_flops: f64 = b1[..spec * m]
+            .par_chunks_mut(spec)
+            .zip(b0[..spec * m].par_chunks_mut(spec))
+            .zip(ranges.par_iter_mut())
+            .enumerate()
+            .map(|(r, ((slot, scratch), range))| {
+                let s = r * in_l.len + in_off;
+                let x = &rhs[s..s + ilen];
+                let (k0, k1) = nonzero_planes(x, plane_in);
+                *range = (k0, k1.max(k0));
+                if k0 >= k1 {
+                    return 0.0;
+                }
+                let kk = k1 - k0;
+                let s0 = [ishape[0], ishape[1], kk];
+                apply_axis(
+                    ax_t,
+                    0,
+                    &x[k0 * plane_in..k1 * plane_in],
+                    s0,
+                    1,
+                    scratch,
+                    false,
+                    Par::Seq,
+                );
+                let pl = n0 * ishape[1];
+                let mut dst = MatMut::from_column_major_slice_mut(slot, col, n1);
+                for (j, k) in (k0..k1).enumerate() {
+                    let src = MatRef::from_column_major_slice(
+                        &scratch[j * pl..(j + 1) * pl],
+                        n0,
+                        ishape[1],
+                    );
+                    let d = dst.as_mut().submatrix_mut(k * n0, 0, n0, n1);
+                    matmul(d, Accum::Replace, src, ay_t.transpose(), 1.0, Par::Seq);
+                }
+                2.0 * (n0 * plane_in * kk + n1 * n0 * ishape[1] * kk) as f64
+            })
+            .sum();
+        let mut flops = fwd_flops;
+        // The restricted z-lines: one y mode of every right-hand side per task.
+        let z = ZLines {
+            coef,
+            lx: &ax[0].lambda,
+            ly: &ax[1].lambda,
+            az: &ax[2],
+        };
+        let lo = ilo[2];
+        let data = SyncPtr(b1.as_mut_ptr());
+        let ranges = &ranges;
+        (0..n1).into_par_iter().for_each(|q| {
+            let mut scratch = vec![0.0; 3 * nb * n0 + 2 * n0];
+            restricted_lines(&z, q, [n0, nz, lo, nb, spec], ranges, data, &mut scratch);
+        });
+        flops += 14.0 * (spec * m) as f64;
+        // V_y per right-hand side and plane ([p][k][q] -> [n0, o1, nb] in b0), V_x on the
+        // whole batch (b0 -> b1), then scatter.
+        let ay = ax[1].v.as_ref().submatrix(olo[1], 0, oshape[1], full[1]);
+        let o1 = oshape[1];
+        let pl = n0 * o1;
+        b0[..pl * nb * m]
+            .par_chunks_mut(pl)
+            .enumerate()
+            .for_each(|(rk, d)| {
+                let (r, k) = (rk / nb, rk % nb);
+                let (k0, k1) = ranges[r];
+                let dst = MatMut::from_column_major_slice_mut(d, n0, o1);
+                if k0 >= k1 {
+                    let mut dst = dst;
+                    dst.fill(0.0);
+                    return;
+                }
+                let slot = &b1[r * spec..(r + 1) * spec];
+                let src =
+                    MatRef::from_column_major_slice(slot, col, n1).submatrix(k * n0, 0, n0, n1);
+                matmul(dst, Accum::Replace, src, ay.transpose(), 1.0, Par::Seq);
+            });
+        let s2 = [n0, o1, nb];
         let a = ax[0].v.as_ref().submatrix(olo[0], 0, oshape[0], full[0]);
-        apply_axis(a, 0, b1, s_out, m, b0, false, par);
-        flops += 2.0 * (oshape[0] * len_out * m) as f64;
+        apply_axis(a, 0, b0, s2, m, b1, false, par);
+        flops += 2.0 * m as f64 * (o1 * spec + oshape[0] * s2.iter().product::<usize>()) as f64;
         for r in 0..m {
             let s = r * out_l.len + out_off;
-            out[s..s + olen].copy_from_slice(&b0[r * olen..(r + 1) * olen]);
+            out[s..s + olen].copy_from_slice(&b1[r * olen..(r + 1) * olen]);
         }
-        flops
+        Ok(flops)
     }
 
     /// `out = K(a, b)^-1 rhs` on all interior edges (one right-hand side).

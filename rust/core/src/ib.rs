@@ -56,11 +56,9 @@ use crate::fdm::{FdmSolver, FdmWorkspace, KCoef};
 use crate::forces::{body_force, ForceRecord};
 use crate::grid::{count, lin, Grid};
 use crate::operators::{CellBox, Layout, Operators};
+use crate::packed::{FactorError, PackedCholesky};
 use crate::simulation::{Correction, ForcingSystem};
-use faer::linalg::triangular_solve::{
-    solve_lower_triangular_in_place, solve_upper_triangular_in_place,
-};
-use faer::{Mat, MatMut, Par};
+use faer::Par;
 use rayon::prelude::*;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
@@ -242,7 +240,7 @@ pub fn body_fingerprint(body: &Body) -> u64 {
 }
 
 /// Version of the factor layout and of the force-system definition (part of the key).
-pub const FACTOR_FORMAT: u64 = 1;
+pub use crate::packed::FACTOR_FORMAT;
 
 /// Cache key of a factorised force system.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -649,14 +647,23 @@ pub struct IbBuildInfo {
     pub cond_lower_bound: f64,
 }
 
+impl From<FactorError> for IbError {
+    fn from(e: FactorError) -> IbError {
+        match e {
+            FactorError::NonFinite => IbError::NonFinite,
+            FactorError::NotPositiveDefinite { pivot } => IbError::NotPositiveDefinite { pivot },
+            FactorError::BadData(what) => IbError::BadFactorData(what),
+        }
+    }
+}
+
 /// The factorised implicit force system of one body on one grid with one operator `K`.
 pub struct IbSystem {
     interp: Interpolation,
-    /// Lower Cholesky factor of `S` (strict upper part zero).
-    l: Mat<f64>,
+    /// Lower Cholesky factor of `S`, packed.
+    chol: PackedCholesky,
     key: IbKey,
     info: IbBuildInfo,
-    par: Par,
 }
 
 impl IbSystem {
@@ -709,7 +716,7 @@ impl IbSystem {
         let mut rhs_buf = vec![0.0f64; ne * batch];
         let mut edge_buf = vec![0.0f64; ne * batch];
         let mut out_buf = vec![0.0f64; n * batch];
-        let mut s = Mat::<f64>::zeros(n, n);
+        let mut s_buf = PackedCholesky::square_buffer(n);
         let mut j0 = 0;
         while j0 < n {
             let m = batch.min(n - j0);
@@ -744,112 +751,57 @@ impl IbSystem {
                     // The first phase relies on zeroed face buffers.
                     fb.iter_mut().for_each(|v| *v = 0.0);
                 });
-            for jj in 0..m {
-                s.col_mut(j0 + jj)
-                    .try_as_col_major_mut()
-                    .unwrap()
-                    .as_slice_mut()
-                    .copy_from_slice(&out_buf[jj * n..(jj + 1) * n]);
-            }
+            let cols = 2 + j0 * n..2 + (j0 + m) * n;
+            s_buf[cols].copy_from_slice(&out_buf[..n * m]);
             j0 += m;
         }
         drop((face_bufs, rhs_buf, edge_buf, out_buf, local));
         let assemble_s = t0.elapsed().as_secs_f64();
         let key = IbKey::new(grid, body, kernel, op.fingerprint());
-        let mut sys = Self::factorise(interp, s, key, params.par)?;
+        let mut sys = Self::factorise(interp, s_buf, n, key, params.par)?;
         sys.info.batch = batch;
         sys.info.assemble_s = assemble_s;
         Ok(sys)
     }
 
-    /// Symmetrises and factorises `S` in place.
+    /// Symmetrises, factorises and packs `S` (in `buf`, see
+    /// [`PackedCholesky::square_buffer`]) in place.
     fn factorise(
         interp: Interpolation,
-        mut s: Mat<f64>,
+        buf: Vec<f64>,
+        n: usize,
         key: IbKey,
         par: Par,
     ) -> Result<IbSystem, IbError> {
-        let n = s.nrows();
         let t0 = Instant::now();
-        let mut diag_max = 0.0f64;
-        let mut asym = 0.0f64;
-        for j in 0..n {
-            diag_max = diag_max.max(s[(j, j)].abs());
-            for i in j + 1..n {
-                let (a, b) = (s[(i, j)], s[(j, i)]);
-                if !(a.is_finite() && b.is_finite()) {
-                    return Err(IbError::NonFinite);
-                }
-                asym = asym.max((a - b).abs());
-                s[(i, j)] = 0.5 * (a + b);
-                s[(j, i)] = 0.0;
-            }
-        }
-        if !diag_max.is_finite() {
-            return Err(IbError::NonFinite);
-        }
-        let req = faer::linalg::cholesky::llt::factor::cholesky_in_place_scratch::<f64>(
-            n,
-            par,
-            Default::default(),
-        );
-        let mut mem = faer::dyn_stack::MemBuffer::new(req);
-        faer::linalg::cholesky::llt::factor::cholesky_in_place(
-            s.as_mut(),
-            Default::default(),
-            par,
-            faer::dyn_stack::MemStack::new(&mut mem),
-            Default::default(),
-        )
-        .map_err(|e| match e {
-            faer::linalg::cholesky::llt::factor::LltError::NonPositivePivot { index } => {
-                IbError::NotPositiveDefinite { pivot: index }
-            }
-        })?;
-        for j in 0..n {
-            for i in 0..j {
-                s[(i, j)] = 0.0;
-            }
-        }
-        let (mut dmin, mut dmax) = (f64::INFINITY, 0.0f64);
-        for j in 0..n {
-            let d = s[(j, j)];
-            // A pivot at round-off level means S is numerically singular (E C rank deficient).
-            if d.is_nan() || d * d <= PIVOT_TOL * diag_max {
-                return Err(IbError::NotPositiveDefinite { pivot: j });
-            }
-            dmin = dmin.min(d);
-            dmax = dmax.max(d);
-        }
+        let (chol, stats) =
+            PackedCholesky::factor_in_place(buf, n, PIVOT_TOL, par).map_err(IbError::from)?;
         let info = IbBuildInfo {
             n_dof: n,
             batch: 0,
             assemble_s: 0.0,
             factor_s: t0.elapsed().as_secs_f64(),
-            asymmetry: if diag_max > 0.0 { asym / diag_max } else { 0.0 },
-            cond_lower_bound: if n > 0 { (dmax / dmin).powi(2) } else { 1.0 },
+            asymmetry: stats.asymmetry,
+            cond_lower_bound: stats.cond_lower_bound,
         };
         Ok(IbSystem {
             interp,
-            l: s,
+            chol,
             key,
             info,
-            par,
         })
     }
 
     /// Solves `Q f = rhs_slip` (`rhs_slip = U_b - E q*`, length `3 N`); `f` is the force per
     /// unit mass on the fluid at the points. Does not allocate.
     pub fn solve_forces(&self, rhs_slip: &[f64], f: &mut [f64]) {
-        let n = self.l.nrows();
+        let n = self.chol.n();
         assert_eq!(rhs_slip.len(), n, "solve_forces: right-hand side length");
         assert_eq!(f.len(), n, "solve_forces: force length");
         f.copy_from_slice(rhs_slip);
-        {
-            let mut x = MatMut::from_column_major_slice_mut(f, n, 1);
-            solve_lower_triangular_in_place(self.l.as_ref(), x.as_mut(), self.par);
-            solve_upper_triangular_in_place(self.l.as_ref().transpose(), x.as_mut(), self.par);
-        }
+        self.chol
+            .solve_in_place(f)
+            .expect("solve_forces: lengths checked");
         let np = self.interp.n_points();
         for (r, v) in f.iter_mut().enumerate() {
             *v /= self.interp.weights[r % np];
@@ -870,35 +822,18 @@ impl IbSystem {
     }
     /// Size of the force system `3 N`.
     pub fn n_dof(&self) -> usize {
-        self.l.nrows()
+        self.chol.n()
     }
     /// Applies the factorised `S = L L^T` to `x` (a check of the factor: `Q f = S (W f)`).
     pub fn apply_s(&self, x: &[f64], y: &mut [f64]) {
-        let n = self.l.nrows();
-        let col = |j: usize| &self.l.col(j).try_as_col_major().unwrap().as_slice()[j..];
-        let t: Vec<f64> = (0..n)
-            .map(|j| col(j).iter().zip(&x[j..]).map(|(a, b)| a * b).sum())
-            .collect();
-        y.iter_mut().for_each(|v| *v = 0.0);
-        for (j, tj) in t.iter().enumerate() {
-            y[j..]
-                .iter_mut()
-                .zip(col(j))
-                .for_each(|(yi, lij)| *yi += lij * tj);
-        }
+        self.chol.apply(x, y)
     }
 
     /// The factor as a flat vector: `[FACTOR_FORMAT, n, L packed by columns (lower part)]`,
-    /// `n (n + 1) / 2` factor entries. Store it with [`IbSystem::key`]'s [`IbKey::to_hex`].
-    pub fn factor_data(&self) -> Vec<f64> {
-        let n = self.l.nrows();
-        let mut v = Vec::with_capacity(2 + n * (n + 1) / 2);
-        v.push(FACTOR_FORMAT as f64);
-        v.push(n as f64);
-        for j in 0..n {
-            v.extend_from_slice(&self.l.col(j).try_as_col_major().unwrap().as_slice()[j..]);
-        }
-        v
+    /// `n (n + 1) / 2` factor entries, shared (no copy). Store it with
+    /// [`IbSystem::key`]'s [`IbKey::to_hex`].
+    pub fn factor_data(&self) -> &Arc<Vec<f64>> {
+        self.chol.data()
     }
 
     /// Rebuilds a system from [`IbSystem::factor_data`]. `key` is the key the data was
@@ -910,7 +845,7 @@ impl IbSystem {
         kernel: Kernel,
         operator_fingerprint: u64,
         key: &IbKey,
-        data: &[f64],
+        data: Vec<f64>,
     ) -> Result<IbSystem, IbError> {
         let want = IbKey::new(grid, body, kernel, operator_fingerprint);
         if want != *key {
@@ -921,31 +856,7 @@ impl IbSystem {
         }
         let interp = Interpolation::new(grid, body, kernel)?;
         let n = interp.n_dof();
-        if data.len() < 2 || data[0] != FACTOR_FORMAT as f64 {
-            return Err(IbError::BadFactorData("format header"));
-        }
-        if data[1] != n as f64 {
-            return Err(IbError::BadFactorData("size does not match the body"));
-        }
-        if data.len() != 2 + n * (n + 1) / 2 {
-            return Err(IbError::BadFactorData("length"));
-        }
-        let mut l = Mat::<f64>::zeros(n, n);
-        let mut p = 2;
-        let (mut dmin, mut dmax) = (f64::INFINITY, 0.0f64);
-        for j in 0..n {
-            let col = &data[p..p + n - j];
-            if col.iter().any(|v| !v.is_finite()) {
-                return Err(IbError::BadFactorData("non-finite entry"));
-            }
-            if col[0] <= 0.0 {
-                return Err(IbError::BadFactorData("non-positive diagonal"));
-            }
-            dmin = dmin.min(col[0]);
-            dmax = dmax.max(col[0]);
-            l.col_mut(j).try_as_col_major_mut().unwrap().as_slice_mut()[j..].copy_from_slice(col);
-            p += n - j;
-        }
+        let (chol, dmin, dmax) = PackedCholesky::from_data(data, n).map_err(IbError::from)?;
         let info = IbBuildInfo {
             n_dof: n,
             cond_lower_bound: if n > 0 { (dmax / dmin).powi(2) } else { 1.0 },
@@ -953,10 +864,9 @@ impl IbSystem {
         };
         Ok(IbSystem {
             interp,
-            l,
+            chol,
             key: want,
             info,
-            par: IbParams::default().par,
         })
     }
 }
@@ -1027,7 +937,8 @@ pub struct FdmBoxOperator<'a> {
 
 impl<'a> FdmBoxOperator<'a> {
     /// The operator on the smallest box holding the stencils of `interp`; batches of up to
-    /// `max_rhs` right-hand sides (the workspace holds `2 max_rhs` interior-edge blocks).
+    /// `max_rhs` right-hand sides (see [`FdmWorkspace::for_box_batches`] for the memory;
+    /// [`FdmBoxOperator::batch_for_bytes`] chooses `max_rhs` for a budget).
     pub fn new(
         ops: &'a Operators,
         fdm: &'a FdmSolver,
@@ -1045,13 +956,28 @@ impl<'a> FdmBoxOperator<'a> {
             edges: Layout::box_edges(&cell_box),
             faces: Layout::box_faces(&cell_box),
             offs: face_offsets(&ops.grid),
-            work: Mutex::new(FdmWorkspace::new(fdm, max_rhs)),
+            work: Mutex::new(FdmWorkspace::for_box_batches(
+                fdm,
+                &Layout::box_edges(&cell_box),
+                max_rhs,
+            )),
             max_rhs,
         })
     }
     /// The box of cells.
     pub fn cell_box(&self) -> CellBox {
         self.cell_box
+    }
+
+    /// The largest batch whose solve workspace fits in `bytes` (at least 1, at most 256).
+    pub fn batch_for_bytes(
+        ops: &Operators,
+        fdm: &FdmSolver,
+        interp: &Interpolation,
+        bytes: usize,
+    ) -> Result<usize, IbError> {
+        let b = Layout::box_edges(&support_box(&ops.grid, interp)?);
+        Ok((bytes / FdmWorkspace::box_batch_bytes(fdm, &b).max(1)).clamp(1, 256))
     }
 }
 
@@ -1171,8 +1097,7 @@ impl ImmersedBoundary {
         params: &ImmersedBoundaryParams,
     ) -> Result<ImmersedBoundary, IbError> {
         let interp = Interpolation::new(&ops.grid, body, params.kernel)?;
-        let block = fdm.layout.blocks.iter().map(|b| b.len()).max().unwrap_or(1);
-        let max_rhs = (params.solve_bytes / (16 * block.max(1))).clamp(1, 256);
+        let max_rhs = FdmBoxOperator::batch_for_bytes(ops, fdm, &interp, params.solve_bytes)?;
         let mut systems = Vec::with_capacity(coefs.len());
         for &coef in coefs {
             let op = FdmBoxOperator::new(ops, fdm, coef, &interp, max_rhs)?;

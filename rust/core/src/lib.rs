@@ -17,6 +17,8 @@ pub mod forces;
 pub mod grid;
 pub mod ib;
 pub mod operators;
+pub mod packed;
 pub mod params;
 pub mod scheme;
+pub mod simd;
 pub mod simulation;

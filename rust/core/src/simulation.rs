@@ -80,6 +80,16 @@ pub trait ForcingSystem: Send {
     fn correct(&mut self, c: Correction<'_>) -> Result<(), SolverError>;
 }
 
+/// The implicit operators of `scheme`'s stages for `params` (see
+/// [`Simulation::stage_coefs`]).
+pub fn stage_coefs(scheme: &Scheme, params: &FluidParams) -> Vec<KCoef> {
+    scheme
+        .betas()
+        .into_iter()
+        .map(|b| KCoef::implicit_stage(params.dt, params.nu, b))
+        .collect()
+}
+
 /// Diagnostics of one step.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct StepInfo {
@@ -139,7 +149,30 @@ impl Simulation {
     pub fn new(grid: &Grid, params: FluidParams) -> Result<Simulation, SolverError> {
         params.validate()?;
         let ops = Operators::new(grid);
-        let fdm = Arc::new(FdmSolver::new(&ops, FdmParams::default())?);
+        let fdm = Self::solver(&ops, &params)?;
+        Self::with_solver(ops, fdm, params)
+    }
+
+    /// The elliptic solver of a simulation on `ops` with `params`, prepared for its
+    /// stage operators (the one [`Simulation::new`] makes): build it first when
+    /// something large (a force system) is to be made with it before the fluid's work
+    /// arrays exist.
+    pub fn solver(ops: &Operators, params: &FluidParams) -> Result<FdmSolver, SolverError> {
+        let mut fdm = FdmSolver::new(ops, FdmParams::default())?;
+        fdm.prepare(&stage_coefs(&Scheme::new(params.scheme), params));
+        Ok(fdm)
+    }
+
+    /// A fluid at rest on `ops` with the solver from [`Simulation::solver`]; allocates
+    /// every work array.
+    pub fn with_solver(
+        ops: Operators,
+        fdm: FdmSolver,
+        params: FluidParams,
+    ) -> Result<Simulation, SolverError> {
+        params.validate()?;
+        let scheme = Scheme::new(params.scheme);
+        let fdm = Arc::new(fdm);
         let fringe = params.fringe.as_ref().map(|p| Fringe::new(&ops, p));
         let (ne, nf) = (ops.edges.len, ops.faces.len);
         let work = FdmWorkspace::new(&fdm, 1);
@@ -148,7 +181,7 @@ impl Simulation {
         Ok(Simulation {
             fdm,
             params,
-            scheme: Scheme::new(params.scheme),
+            scheme,
             fringe,
             body_force: None,
             forcing: None,
@@ -182,11 +215,7 @@ impl Simulation {
     /// Delta_1)`, one per distinct `beta` (start-up step included). A forcing system
     /// builds its matrix for each.
     pub fn stage_coefs(&self) -> Vec<KCoef> {
-        self.scheme
-            .betas()
-            .into_iter()
-            .map(|b| KCoef::implicit_stage(self.params.dt, self.params.nu, b))
-            .collect()
+        stage_coefs(&self.scheme, &self.params)
     }
 
     /// Attaches the implicit forcing (immersed boundary).

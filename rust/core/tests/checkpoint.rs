@@ -23,9 +23,13 @@ fn max_diff(a: &[f64], b: &[f64]) -> f64 {
 #[test]
 fn restart_from_a_checkpoint_matches_the_uninterrupted_run() {
     let case = small_case();
-    let mut whole = PlateRun::new(case.clone(), &[]).unwrap();
+    let mut whole = PlateRun::new(case.clone(), vec![]).unwrap();
     assert_eq!(whole.setup.total_steps, 25);
-    let factors = whole.factors().to_vec();
+    let factors: Vec<_> = whole
+        .factors()
+        .iter()
+        .map(|(k, d)| (k.clone(), d.to_vec()))
+        .collect();
     whole.advance(11).unwrap();
     let cp = whole.checkpoint();
     assert_eq!(cp.fluid.step, 11);
@@ -33,7 +37,7 @@ fn restart_from_a_checkpoint_matches_the_uninterrupted_run() {
     whole.advance(100).unwrap();
     assert_eq!(whole.remaining(), 0);
 
-    let mut resumed = PlateRun::new(case, &factors).unwrap();
+    let mut resumed = PlateRun::new(case, factors).unwrap();
     assert!(resumed.setup.from_cache);
     resumed.restore(&cp).unwrap();
     assert_eq!(resumed.steps(), 11);
@@ -63,15 +67,19 @@ fn restart_from_a_checkpoint_matches_the_uninterrupted_run() {
 #[test]
 fn a_checkpoint_of_another_run_is_refused() {
     let case = small_case();
-    let mut run = PlateRun::new(case.clone(), &[]).unwrap();
-    let factors = run.factors().to_vec();
+    let mut run = PlateRun::new(case.clone(), vec![]).unwrap();
+    let factors: Vec<_> = run
+        .factors()
+        .iter()
+        .map(|(k, d)| (k.clone(), d.to_vec()))
+        .collect();
     run.advance(3).unwrap();
     let cp = run.checkpoint();
 
     // One force sample missing.
     let mut torn = cp.clone();
     torn.t.pop();
-    let mut fresh = PlateRun::new(case.clone(), &factors).unwrap();
+    let mut fresh = PlateRun::new(case.clone(), factors).unwrap();
     assert!(matches!(
         fresh.restore(&torn),
         Err(CaseError::Checkpoint(_))
@@ -88,7 +96,7 @@ fn a_checkpoint_of_another_run_is_refused() {
     // A different grid.
     let mut coarse = case;
     coarse.domain.far_hi = [3.5, 2.0, 2.0];
-    let mut other = PlateRun::new(coarse, &[]).unwrap();
+    let mut other = PlateRun::new(coarse, vec![]).unwrap();
     assert!(matches!(
         other.restore(&cp),
         Err(CaseError::Checkpoint(m)) if m.contains("grid")

@@ -355,7 +355,7 @@ fn force_system_is_spd_and_solves_exactly() {
             assert_eq!(info.batch, batch.min(n));
             assert!(info.asymmetry < 1e-13, "S asymmetric: {:e}", info.asymmetry);
             assert!(info.cond_lower_bound.is_finite() && info.cond_lower_bound >= 1.0);
-            factors.push(sys.factor_data());
+            factors.push(sys.factor_data().to_vec());
             // Solve: Q f = b to round-off, with Q applied through the operators.
             let b: Vec<f64> = (0..n).map(|i| (0.37 * i as f64).cos()).collect();
             let mut f = vec![0.0; n];
@@ -431,12 +431,13 @@ fn factor_round_trips_through_flat_data() {
     let e = Interpolation::new(&grid, &body, kernel).unwrap();
     let op = DenseOp::new(&e, 300, 3);
     let sys = IbSystem::build(&grid, &body, kernel, &op).unwrap();
-    let data = sys.factor_data();
+    let data = sys.factor_data().to_vec();
     let n = sys.n_dof();
     assert_eq!(data.len(), 2 + n * (n + 1) / 2);
     let key = sys.key();
     assert_eq!(key, IbKey::new(&grid, &body, kernel, op.fingerprint()));
-    let back = IbSystem::from_factor(&grid, &body, kernel, op.fingerprint(), &key, &data).unwrap();
+    let back =
+        IbSystem::from_factor(&grid, &body, kernel, op.fingerprint(), &key, data.clone()).unwrap();
     let b: Vec<f64> = (0..n).map(|i| 1.0 + (i % 7) as f64).collect();
     let (mut f1, mut f2) = (vec![0.0; n], vec![0.0; n]);
     sys.solve_forces(&b, &mut f1);
@@ -444,7 +445,7 @@ fn factor_round_trips_through_flat_data() {
     assert_eq!(f1, f2);
     // Another operator, body or kernel: a different key.
     assert!(matches!(
-        IbSystem::from_factor(&grid, &body, kernel, 0x1234, &key, &data),
+        IbSystem::from_factor(&grid, &body, kernel, 0x1234, &key, data.clone()),
         Err(IbError::KeyMismatch { .. })
     ));
     let other = Body::flat_plate(&PlateParams::with_alpha_deg(30.0), h).unwrap();
@@ -469,14 +470,14 @@ fn factor_round_trips_through_flat_data() {
             kernel,
             op.fingerprint(),
             &key,
-            &data[..data.len() - 1]
+            data[..data.len() - 1].to_vec()
         ),
         Err(IbError::BadFactorData(_))
     ));
     let mut bad = data.clone();
     bad[2] = f64::NAN;
     assert!(matches!(
-        IbSystem::from_factor(&grid, &body, kernel, op.fingerprint(), &key, &bad),
+        IbSystem::from_factor(&grid, &body, kernel, op.fingerprint(), &key, bad),
         Err(IbError::BadFactorData(_))
     ));
 }
@@ -570,13 +571,15 @@ fn operator_on_a_face_subset_gives_the_same_factor() {
     assert!(sub.n_faces() < full.n_faces() / 10);
     let a = IbSystem::build(&grid, &body, Kernel::Peskin4, &full)
         .unwrap()
-        .factor_data();
+        .factor_data()
+        .to_vec();
     let b = IbSystem::build(&grid, &body, Kernel::Peskin4, &sub)
         .unwrap()
-        .factor_data();
+        .factor_data()
+        .to_vec();
     let d = a
         .iter()
-        .zip(&b)
+        .zip(b.iter())
         .map(|(x, y)| (x - y).abs())
         .fold(0.0, f64::max);
     let scale = a.iter().map(|x| x.abs()).fold(0.0, f64::max);

@@ -95,7 +95,7 @@ fn box_restricted_system_equals_the_full_grid_system() {
     let (fa, fb) = (a.factor_data(), b.factor_data());
     let d = fa
         .iter()
-        .zip(&fb)
+        .zip(fb.iter())
         .map(|(x, y)| (x - y).abs())
         .fold(0.0, f64::max);
     let scale = fa.iter().map(|x| x.abs()).fold(0.0, f64::max);
@@ -247,8 +247,15 @@ fn cached_factors_rebuild_the_same_forcing() {
             let fp = operator_fingerprint(&grid, *coef);
             (
                 *coef,
-                IbSystem::from_factor(&grid, &body, kernel, fp, &sys.key(), &sys.factor_data())
-                    .unwrap(),
+                IbSystem::from_factor(
+                    &grid,
+                    &body,
+                    kernel,
+                    fp,
+                    &sys.key(),
+                    sys.factor_data().to_vec(),
+                )
+                .unwrap(),
             )
         })
         .collect();
@@ -266,8 +273,15 @@ fn cached_factors_rebuild_the_same_forcing() {
                 operator_fingerprint(&grid, if coef == coefs[0] { coefs[1] } else { coefs[0] });
             (
                 coef,
-                IbSystem::from_factor(&grid, &body, kernel, fp, &sys.key(), &sys.factor_data())
-                    .unwrap(),
+                IbSystem::from_factor(
+                    &grid,
+                    &body,
+                    kernel,
+                    fp,
+                    &sys.key(),
+                    sys.factor_data().to_vec(),
+                )
+                .unwrap(),
             )
         })
         .collect();

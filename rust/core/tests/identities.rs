@@ -250,51 +250,77 @@ fn restricted_and_batched_solves_match_the_full_solve() {
     let grid = random_grid(31, [12, 10, 11]);
     let ops = Operators::new(&grid);
     let fdm = FdmSolver::new(&ops, FdmParams::default()).unwrap();
-    let bx = CellBox::new(&grid, [3, 2, 4], [8, 6, 9]).unwrap();
-    let el = Layout::box_edges(&bx);
-    let fl = Layout::box_faces(&bx);
-    let coef = KCoef::implicit_stage(0.02, 0.01, 0.5);
-    let m = 3;
-    let mut rng = Rng(99);
-    let rhs_box = rng.vec(el.len * m);
-    let mut work1 = FdmWorkspace::new(&fdm, 1);
-    let mut workm = FdmWorkspace::new(&fdm, m);
-    let mut out_box = vec![0.0; el.len * m];
-    fdm.solve_box_batch(coef, &el, &rhs_box, &mut out_box, m, &mut workm)
-        .unwrap();
+    // Boxes inside the domain and touching its z ends (the batched solve works on the
+    // box's z-range only, with the rest of each line folded into its end rows), for the
+    // implicit operator, an RK3-like one and the Poisson operator (b = 0), each with and
+    // without prepared line pivots.
+    let boxes = [
+        ([3, 2, 4], [8, 6, 9]),
+        ([1, 1, 1], [11, 9, 5]),
+        ([2, 3, 6], [9, 7, 10]),
+        ([1, 1, 1], [7, 9, 10]),
+    ];
+    let coefs = [
+        KCoef::implicit_stage(0.02, 0.01, 0.5),
+        KCoef::implicit_stage(0.3, 0.1, 1.0 / 6.0),
+        KCoef::poisson(),
+    ];
+    let mut prepared = FdmSolver::new(&ops, FdmParams::default()).unwrap();
+    prepared.prepare(&coefs);
     let mut worst: f64 = 0.0;
-    for r in 0..m {
-        let rb = &rhs_box[r * el.len..(r + 1) * el.len];
-        // Full right-hand side: scatter the box vector.
-        let mut full = vec![0.0; ops.edges.len];
-        ops.edges.gather(&mut full, &el, rb);
-        let mut sol = vec![0.0; ops.edges.len];
-        fdm.solve(coef, &full, &mut sol, &mut work1).unwrap();
-        let mut sol_from_box = vec![0.0; ops.edges.len];
-        fdm.solve_from_box(coef, &el, rb, &mut sol_from_box, &mut work1)
-            .unwrap();
-        let mut restricted = vec![0.0; el.len];
-        el.gather(&mut restricted, &ops.edges, &sol);
-        let scale = max_abs(&sol);
-        worst = worst.max(
-            max_abs(
-                &sol.iter()
-                    .zip(&sol_from_box)
-                    .map(|(a, b)| a - b)
-                    .collect::<Vec<_>>(),
-            ) / scale,
-        );
-        let ob = &out_box[r * el.len..(r + 1) * el.len];
-        worst = worst.max(
-            max_abs(
-                &restricted
-                    .iter()
-                    .zip(ob)
-                    .map(|(a, b)| a - b)
-                    .collect::<Vec<_>>(),
-            ) / scale,
-        );
+    let mut last = None;
+    for (lo, hi) in boxes {
+        for coef in coefs {
+            for fdm in [&fdm, &prepared] {
+                let bx = CellBox::new(&grid, lo, hi).unwrap();
+                let el = Layout::box_edges(&bx);
+                let fl = Layout::box_faces(&bx);
+                let m = 3;
+                let mut rng = Rng(99);
+                let rhs_box = rng.vec(el.len * m);
+                let mut work1 = FdmWorkspace::new(fdm, 1);
+                let mut workm = FdmWorkspace::for_box_batches(fdm, &el, m);
+                let mut out_box = vec![0.0; el.len * m];
+                fdm.solve_box_batch(coef, &el, &rhs_box, &mut out_box, m, &mut workm)
+                    .unwrap();
+                for r in 0..m {
+                    let rb = &rhs_box[r * el.len..(r + 1) * el.len];
+                    // Full right-hand side: scatter the box vector.
+                    let mut full = vec![0.0; ops.edges.len];
+                    ops.edges.gather(&mut full, &el, rb);
+                    let mut sol = vec![0.0; ops.edges.len];
+                    fdm.solve(coef, &full, &mut sol, &mut work1).unwrap();
+                    let mut sol_from_box = vec![0.0; ops.edges.len];
+                    fdm.solve_from_box(coef, &el, rb, &mut sol_from_box, &mut work1)
+                        .unwrap();
+                    let mut restricted = vec![0.0; el.len];
+                    el.gather(&mut restricted, &ops.edges, &sol);
+                    let scale = max_abs(&sol);
+                    worst = worst.max(
+                        max_abs(
+                            &sol.iter()
+                                .zip(&sol_from_box)
+                                .map(|(a, b)| a - b)
+                                .collect::<Vec<_>>(),
+                        ) / scale,
+                    );
+                    let ob = &out_box[r * el.len..(r + 1) * el.len];
+                    worst = worst.max(
+                        max_abs(
+                            &restricted
+                                .iter()
+                                .zip(ob)
+                                .map(|(a, b)| a - b)
+                                .collect::<Vec<_>>(),
+                        ) / scale,
+                    );
+                }
+                last = Some((el, fl));
+            }
+        }
     }
+    let (el, fl) = last.unwrap();
+    let mut rng = Rng(7);
     println!("restricted / batched vs full solve: {worst:.2e}");
     assert!(worst < 1e-12);
     // Box curl and its transpose agree with the full operators on box faces / edges.

@@ -20,7 +20,7 @@ use pyo3::create_exception;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
-use std::sync::{Mutex, OnceLock};
+use std::sync::{Arc, Mutex, OnceLock};
 
 use spanbo_core::case::{CaseError, Checkpoint, Factor, PlateCase, PlateRun};
 use spanbo_core::forces::PowerFactor;
@@ -101,6 +101,81 @@ fn solve<T: Send, F: FnOnce() -> T + Send>(py: Python<'_>, f: F) -> T {
     py.detach(|| pool().install(f))
 }
 
+/// A force-system factor being read from a cache: the caller appends its numbers in
+/// chunks (`extend`), then hands the buffer to `PlateSimulation`, which takes the data
+/// without copying it (the buffer is empty afterwards). So a cached factor is in memory
+/// once, never twice, while a run starts.
+#[pyclass(module = "spanbo._solver")]
+struct FactorBuffer {
+    data: Mutex<Vec<f64>>,
+}
+
+#[pymethods]
+impl FactorBuffer {
+    /// An empty buffer with room for `capacity` numbers.
+    #[new]
+    #[pyo3(signature = (capacity = 0))]
+    fn new(capacity: usize) -> Self {
+        FactorBuffer {
+            data: Mutex::new(Vec::with_capacity(capacity)),
+        }
+    }
+
+    /// Appends the numbers of a 1-D float64 array.
+    fn extend(&self, chunk: PyReadonlyArray1<'_, f64>) -> PyResult<()> {
+        let c = chunk.as_slice()?;
+        self.data
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .extend_from_slice(c);
+        Ok(())
+    }
+
+    fn __len__(&self) -> usize {
+        self.data.lock().unwrap_or_else(|e| e.into_inner()).len()
+    }
+}
+
+/// A factorised force system held by a running simulation (shared, read-only): its
+/// length and copies of ranges of it, for writing it to a cache in chunks.
+#[pyclass(module = "spanbo._solver", frozen)]
+struct FactorData {
+    data: Arc<Vec<f64>>,
+}
+
+#[pymethods]
+impl FactorData {
+    fn __len__(&self) -> usize {
+        self.data.len()
+    }
+
+    /// A copy of numbers `start..stop` (clipped to the data).
+    fn chunk<'py>(&self, py: Python<'py>, start: usize, stop: usize) -> Bound<'py, PyArray1<f64>> {
+        let n = self.data.len();
+        let (a, b) = (start.min(n), stop.min(n).max(start.min(n)));
+        PyArray1::from_slice(py, &self.data[a..b])
+    }
+}
+
+/// A cached factor handed to `PlateSimulation`: a `FactorBuffer` (taken without a
+/// copy) or any 1-D float64 array (copied).
+#[derive(FromPyObject)]
+enum CachedFactor<'py> {
+    Buffer(Bound<'py, FactorBuffer>),
+    Array(PyReadonlyArray1<'py, f64>),
+}
+
+impl CachedFactor<'_> {
+    fn take(self) -> PyResult<Vec<f64>> {
+        match self {
+            CachedFactor::Buffer(b) => Ok(std::mem::take(
+                &mut *b.borrow().data.lock().unwrap_or_else(|e| e.into_inner()),
+            )),
+            CachedFactor::Array(a) => Ok(a.as_slice()?.to_vec()),
+        }
+    }
+}
+
 /// One plate run (see `spanbo_core::case`).
 #[pyclass(module = "spanbo._solver")]
 struct PlateSimulation {
@@ -116,8 +191,9 @@ impl PlateSimulation {
 #[pymethods]
 impl PlateSimulation {
     /// Sets up the run: grid, operators and the factorised force systems (taken from
-    /// `factors`, a list of `(key, array)` from an earlier run's `factors()`, when one
-    /// matches; built otherwise). Raises ValueError for a case the solver cannot run.
+    /// `factors`, a list of `(key, FactorBuffer or array)` holding an earlier run's
+    /// `factors()`, when one matches; built otherwise). Raises ValueError for a case the
+    /// solver cannot run.
     #[new]
     #[pyo3(signature = (a, k, resolution = "quick", aoa = 25.0, re = 300.0, h = None,
         design_a_max = 1.0, design_k_max = 1.0, t_skip = 10.0, periods = 0, window = 30.0,
@@ -137,7 +213,7 @@ impl PlateSimulation {
         periods: usize,
         window: f64,
         t_end: Option<f64>,
-        factors: Option<Vec<(String, PyReadonlyArray1<'_, f64>)>>,
+        factors: Option<Vec<(String, CachedFactor<'_>)>>,
     ) -> PyResult<Self> {
         let case = make_case(
             a,
@@ -156,9 +232,9 @@ impl PlateSimulation {
         let cached: Vec<Factor> = factors
             .unwrap_or_default()
             .into_iter()
-            .map(|(key, arr)| Ok((key, arr.as_slice()?.to_vec())))
+            .map(|(key, f)| Ok((key, f.take()?)))
             .collect::<PyResult<_>>()?;
-        let run = solve(py, || PlateRun::new(case, &cached)).map_err(to_py)?;
+        let run = solve(py, || PlateRun::new(case, cached)).map_err(to_py)?;
         Ok(PlateSimulation {
             run: Mutex::new(run),
         })
@@ -309,14 +385,14 @@ impl PlateSimulation {
         Ok(d)
     }
 
-    /// The factorised force systems: a list of `(key, array)` for an on-disk cache.
-    fn factors<'py>(&self, py: Python<'py>) -> PyResult<Vec<(String, Bound<'py, PyArray1<f64>>)>> {
-        Ok(self
-            .lock()
+    /// The factorised force systems: a list of `(key, FactorData)` for an on-disk
+    /// cache (the data is shared with the run, not copied).
+    fn factors(&self) -> Vec<(String, FactorData)> {
+        self.lock()
             .factors()
             .iter()
-            .map(|(k, v)| (k.clone(), PyArray1::from_slice(py, v)))
-            .collect())
+            .map(|(k, v)| (k.clone(), FactorData { data: v.clone() }))
+            .collect()
     }
 
     /// The state to continue from later: a dict of `s`, `n_prev` (numpy arrays),
@@ -407,5 +483,7 @@ fn _solver(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", spanbo_core::VERSION)?;
     m.add("SolverError", m.py().get_type::<SolverError>())?;
     m.add_class::<PlateSimulation>()?;
+    m.add_class::<FactorBuffer>()?;
+    m.add_class::<FactorData>()?;
     Ok(())
 }
