@@ -463,26 +463,35 @@ def evaluate(
 @click.option("--json", "as_json", is_flag=True, help="Last stdout line: the figures as JSON.")
 @guarded
 def bench(resolution, steps, amplitude, k, cache_dir, as_json):
-    """Time N steps of the plate after setup: seconds per step, per million cell-steps,
-    cells, setup time and peak memory."""
+    """Time N steps of the plate after setup against this machine's own limits, measured
+    in the same run: seconds per step, the step's model flops and bytes, its roofline
+    (transforms at the DGEMM rate plus the other passes at the copy rate) and the
+    fraction of it achieved; setup time (force-system build) and peak memory."""
     import time
 
     from ._solver import PlateSimulation
+    from .machine import describe, limits
     from .solver import FactorCache, PlateSpec, peak_rss_mb
 
+    m = limits()
+    click.echo(f"machine: {describe(m)}")
     spec = PlateSpec(A=amplitude, k=k, resolution=resolution, t_end=1e6)
     t0 = time.time()
     cache = FactorCache(cache_dir)
     factors = cache.load(PlateSimulation.keys(**spec.kwargs())) if cache_dir else []
     sim = PlateSimulation(**spec.run_kwargs(), factors=factors or None)
     setup_s = time.time() - t0
+    del factors
     cache.save(sim.factors())
     sim.advance(3)  # start-up step and warm caches
     t1 = time.perf_counter()
     sim.advance(steps)
     per = (time.perf_counter() - t1) / steps
     info = sim.setup_info()
+    cost = sim.step_cost()
     cells = int(info["n_cells"])
+    compute_s = cost["transform_flops"] / m["dgemm_flops"]
+    roofline_s = compute_s + cost["stream_bytes"] / m["copy_bytes_per_s"]
     rayon = os.environ.get("RAYON_NUM_THREADS", "all cores")
     d = {
         "resolution": resolution,
@@ -495,6 +504,12 @@ def bench(resolution, steps, amplitude, k, cache_dir, as_json):
         "peak_rss_mb": peak_rss_mb(),
         "steps": steps,
         "threads": rayon,
+        "transform_flops": cost["transform_flops"],
+        "stream_bytes": cost["stream_bytes"],
+        "compute_s": compute_s,
+        "roofline_s": roofline_s,
+        "efficiency": roofline_s / per,
+        **m,
     }
     click.echo(
         f"{resolution}: {cells} cells {tuple(info['cells'])}, {info['points']} points, "
@@ -504,6 +519,15 @@ def bench(resolution, steps, amplitude, k, cache_dir, as_json):
     click.echo(
         f"{per:.4f} s per step ({d['s_per_mcell_step']:.4f} s per million cell-steps) over "
         f"{steps} steps, threads: {rayon}"
+    )
+    click.echo(
+        f"step model: {cost['transform_flops'] / 1e9:.2f} GFLOP of transforms "
+        f"({compute_s:.4f} s at the DGEMM rate) + {cost['stream_bytes'] / 1e9:.2f} GB moved: "
+        f"roofline {roofline_s:.4f} s"
+    )
+    click.echo(
+        f"achieved: {per / roofline_s:.2f}x the roofline (efficiency {d['efficiency']:.2f}), "
+        f"{per / compute_s:.2f}x the compute limit"
     )
     click.echo(f"peak memory {d['peak_rss_mb']:.0f} MB")
     if as_json:

@@ -432,6 +432,16 @@ impl PlateRun {
         &self.systems
     }
 
+    /// The model cost of one step (see [`crate::probe`]): the fluid's, one correction
+    /// solve per stage, and per stage the force-system solve, which reads the packed
+    /// factor twice (`8 n (n + 1)` bytes, `n = 3` points).
+    pub fn step_cost(&self) -> crate::probe::StepCost {
+        let mut c = self.sim.step_cost(1);
+        let n = 3.0 * self.body.n_points() as f64;
+        c.stream_bytes += self.sim.scheme.stages.len() as f64 * 8.0 * n * (n + 1.0);
+        c
+    }
+
     /// Steps taken so far.
     pub fn steps(&self) -> u64 {
         self.sim.steps()

@@ -963,6 +963,21 @@ impl FdmSolver {
         }
     }
 
+    /// The model cost of one solve on all interior edges: the flops of its dense x and y
+    /// transforms (`4 N_c (n_x + n_y)` per component) and the bytes of its other passes
+    /// (right-hand side read, solution written, each z-line read and written once, the
+    /// two pivot arrays read: 48 bytes per unknown). See [`crate::probe`].
+    pub fn solve_cost(&self) -> (f64, f64) {
+        let mut flops = 0.0;
+        let mut bytes = 0.0;
+        for b in &self.layout.blocks {
+            let n = b.len() as f64;
+            flops += 4.0 * n * (b.shape[0] + b.shape[1]) as f64;
+            bytes += 48.0 * n;
+        }
+        (flops, bytes)
+    }
+
     /// The operators [`FdmSolver::prepare`] was given.
     pub fn prepared(&self) -> Vec<KCoef> {
         self.lines.iter().map(|f| f.coef).collect()

@@ -128,6 +128,31 @@ fn edge_product(
     let stride_g = [1, fs[0], fs[0] * fs[1]][g];
     let o = eb.origin;
     let body = |(k, plane): (usize, &mut [f64])| {
+        edge_product_plane(k, plane, [es, fs, o], g, stride_g, om, uf, lo, hi)
+    };
+    let slab = es[0] * es[1];
+    if out.len() >= PAR_MIN {
+        out.par_chunks_mut(slab).enumerate().for_each(body);
+    } else {
+        out.chunks_mut(slab).enumerate().for_each(body);
+    }
+}
+
+crate::wide! {
+    /// Plane `k` of [`edge_product`] (`dims`: the edge block's shape, the face block's
+    /// shape, the edge block's origin).
+    fn edge_product_plane(
+        k: usize,
+        plane: &mut [f64],
+        dims: [[usize; 3]; 3],
+        g: usize,
+        stride_g: usize,
+        om: &[f64],
+        uf: &[f64],
+        lo: &[f64],
+        hi: &[f64],
+    ) {
+        let [es, fs, o] = dims;
         for j in 0..es[1] {
             // Face-local index of the edge's "upper" cell (global coordinates: faces
             // start at the origin).
@@ -150,13 +175,7 @@ fn edge_product(
                 }
             }
         }
-    };
-    let slab = es[0] * es[1];
-    if out.len() >= PAR_MIN {
-        out.par_chunks_mut(slab).enumerate().for_each(body);
-    } else {
-        out.chunks_mut(slab).enumerate().for_each(body);
-    }
+        }
 }
 
 /// `n = -(omega x u)` on faces (velocity units). Only faces whose normal node is

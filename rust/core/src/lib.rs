@@ -19,6 +19,7 @@ pub mod ib;
 pub mod operators;
 pub mod packed;
 pub mod params;
+pub mod probe;
 pub mod scheme;
 pub mod simd;
 pub mod simulation;

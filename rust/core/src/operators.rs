@@ -212,7 +212,28 @@ pub(crate) fn stencil_add(
         return;
     }
     let slab = os[0] * os[1];
-    let body = |(k, plane): (usize, &mut [f64])| {
+    let body =
+        |(k, plane): (usize, &mut [f64])| stencil_add_plane(k, plane, os, ss, d, (i0, i1), src, w);
+    if out.len() >= PAR_MIN {
+        out.par_chunks_mut(slab).enumerate().for_each(body);
+    } else {
+        out.chunks_mut(slab).enumerate().for_each(body);
+    }
+}
+
+crate::wide! {
+    /// Plane `k` of [`stencil_add`].
+    fn stencil_add_plane(
+        k: usize,
+        plane: &mut [f64],
+        os: [usize; 3],
+        ss: [usize; 3],
+        d: [isize; 3],
+        range: (usize, usize),
+        src: &[f64],
+        w: f64,
+    ) {
+        let (i0, i1) = range;
         let sk = k as isize + d[2];
         if sk < 0 || sk >= ss[2] as isize {
             return;
@@ -240,11 +261,6 @@ pub(crate) fn stencil_add(
                 }
             }
         }
-    };
-    if out.len() >= PAR_MIN {
-        out.par_chunks_mut(slab).enumerate().for_each(body);
-    } else {
-        out.chunks_mut(slab).enumerate().for_each(body);
     }
 }
 
@@ -277,7 +293,24 @@ pub(crate) fn stencil_sum(out: &mut [f64], ob: &Block, terms: &[Term<'_>]) {
             .max(i0 as isize) as usize;
         *p = (d, i0, i1);
     }
-    let body = |(k, plane): (usize, &mut [f64])| {
+    let pre = &pre[..terms.len()];
+    let body = |(k, plane): (usize, &mut [f64])| stencil_sum_plane(k, plane, os, terms, pre);
+    if out.len() >= PAR_MIN {
+        out.par_chunks_mut(slab).enumerate().for_each(body);
+    } else {
+        out.chunks_mut(slab).enumerate().for_each(body);
+    }
+}
+
+crate::wide! {
+    /// Plane `k` of [`stencil_sum`] (`pre`: per term its local offset and valid x-range).
+    fn stencil_sum_plane(
+        k: usize,
+        plane: &mut [f64],
+        os: [usize; 3],
+        terms: &[Term<'_>],
+        pre: &[([isize; 3], usize, usize)],
+    ) {
         for j in 0..os[1] {
             let row = &mut plane[j * os[0]..(j + 1) * os[0]];
             row.fill(0.0);
@@ -302,12 +335,7 @@ pub(crate) fn stencil_sum(out: &mut [f64], ob: &Block, terms: &[Term<'_>]) {
                 }
             }
         }
-    };
-    if out.len() >= PAR_MIN {
-        out.par_chunks_mut(slab).enumerate().for_each(body);
-    } else {
-        out.chunks_mut(slab).enumerate().for_each(body);
-    }
+        }
 }
 
 /// Arrays smaller than this are processed on one thread.
@@ -322,19 +350,23 @@ pub(crate) fn scale_block(data: &mut [f64], b: &Block, w: [&[f64]; 3]) {
         return;
     }
     let wx = &w[0][o[0]..o[0] + s[0]];
-    let body = |(k, plane): (usize, &mut [f64])| {
-        let wk = w[2][o[2] + k];
-        for j in 0..s[1] {
-            let wjk = wk * w[1][o[1] + j];
-            for (v, x) in plane[j * s[0]..(j + 1) * s[0]].iter_mut().zip(wx) {
-                *v *= wjk * x;
-            }
-        }
-    };
+    let body = |(k, plane): (usize, &mut [f64])| scale_plane(plane, wx, w[1], w[2][o[2] + k], s, o);
     if data.len() >= PAR_MIN {
         data.par_chunks_mut(slab).enumerate().for_each(body);
     } else {
         data.chunks_mut(slab).enumerate().for_each(body);
+    }
+}
+
+crate::wide! {
+    /// Plane `k` of [`scale_block`]: `wk = w2[o2 + k]`.
+    fn scale_plane(plane: &mut [f64], wx: &[f64], wy: &[f64], wk: f64, s: [usize; 3], o: [usize; 3]) {
+        for j in 0..s[1] {
+            let wjk = wk * wy[o[1] + j];
+            for (v, x) in plane[j * s[0]..(j + 1) * s[0]].iter_mut().zip(wx) {
+                *v *= wjk * x;
+            }
+        }
     }
 }
 
@@ -368,6 +400,16 @@ pub(crate) fn kron_map(
     }
 }
 
+crate::wide! {
+    /// One row of [`kron_split`].
+    fn split_row(a: &mut [f64], c: &mut [f64], wx1: &[f64], wx2: &[f64], s1: f64, s2: f64) {
+        for (((a, c), w1), w2) in a.iter_mut().zip(c.iter_mut()).zip(wx1).zip(wx2) {
+            *c = *a * s2 * w2;
+            *a *= s1 * w1;
+        }
+    }
+}
+
 /// In one pass: `b2[t] = x[t] * W2(t)` and then `x[t] *= W1(t)` (Kronecker weights
 /// `W1`, `W2` as in [`kron_map`]).
 pub(crate) fn kron_split(
@@ -387,10 +429,7 @@ pub(crate) fn kron_split(
         let (j, k) = (row % s[1], row / s[1]);
         let s1 = w1[1][o[1] + j] * w1[2][o[2] + k];
         let s2 = w2[1][o[1] + j] * w2[2][o[2] + k];
-        for i in 0..nx {
-            c[i] = a[i] * s2 * wx2[i];
-            a[i] *= s1 * wx1[i];
-        }
+        split_row(a, c, wx1, wx2, s1, s2);
     };
     let n = b.len();
     if n >= PAR_MIN {

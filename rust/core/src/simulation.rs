@@ -218,6 +218,27 @@ impl Simulation {
         stage_coefs(&self.scheme, &self.params)
     }
 
+    /// The model cost of one step after the start-up (see [`crate::probe`]), with
+    /// `extra_solves` more full `K^-1` solves per stage (a forcing system's correction)
+    /// that also read and write `s` once. Bytes of the explicit phase, per stage, in
+    /// array passes (F: faces, E: interior edges): `C s` (E in, F out), the face
+    /// velocity (2 F), the vorticity (`*2 q`: 2 F; `C^T`: F, E; the two weightings: 3 E),
+    /// the convection (edge products: 2 E + 2 F in, 2 E out; their sum onto faces: 2 E,
+    /// F), the fringe (3 F), `C w` (E, F), the right-hand side (5 F), `C^T` (F, E): 13 E
+    /// + 19 F; and once per step the CFL and finiteness checks (F + E).
+    pub fn step_cost(&self, extra_solves: usize) -> crate::probe::StepCost {
+        let (sf, sb) = self.fdm.solve_cost();
+        let (e, f) = (self.ops.edges.len as f64, self.ops.faces.len as f64);
+        let stages = self.scheme.stages.len() as f64;
+        let solves = (1 + extra_solves) as f64;
+        crate::probe::StepCost {
+            transform_flops: stages * solves * sf,
+            stream_bytes: stages
+                * (8.0 * (13.0 * e + 19.0 * f) + solves * sb + extra_solves as f64 * 16.0 * e)
+                + 8.0 * (e + f),
+        }
+    }
+
     /// Attaches the implicit forcing (immersed boundary).
     pub fn set_forcing(&mut self, f: Box<dyn ForcingSystem>) {
         self.forcing = Some(f);

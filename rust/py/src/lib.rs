@@ -447,6 +447,17 @@ impl PlateSimulation {
         self.lock().restore(&cp).map_err(to_py)
     }
 
+    /// The model cost of one step: `transform_flops` (the dense transforms of its
+    /// solves) and `stream_bytes` (what its other phases move at least); see
+    /// `spanbo_core::probe`.
+    fn step_cost<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let c = self.lock().step_cost();
+        let d = PyDict::new(py);
+        d.set_item("transform_flops", c.transform_flops)?;
+        d.set_item("stream_bytes", c.stream_bytes)?;
+        Ok(d)
+    }
+
     /// `max |D u|` over the cells: zero to round-off.
     fn max_divergence(&self) -> f64 {
         self.lock().sim.max_divergence()
@@ -478,8 +489,35 @@ impl PlateSimulation {
     }
 }
 
+/// This machine's limits, measured now on the solver's pool: `dgemm_flops` (an order-
+/// `dgemm_n` product with faer, best of 3), `copy_bytes_per_s` (a parallel copy of
+/// `copy_mb` MiB, bytes read + written, best of 3), the vector instruction set of the
+/// solver's own loops (`simd`) and the pool's `threads`.
+#[pyfunction]
+#[pyo3(signature = (dgemm_n = 1536, copy_mb = 256))]
+fn machine_probe<'py>(
+    py: Python<'py>,
+    dgemm_n: usize,
+    copy_mb: usize,
+) -> PyResult<Bound<'py, PyDict>> {
+    let (g, c, t) = solve(py, || {
+        (
+            spanbo_core::probe::dgemm_rate(dgemm_n, 3),
+            spanbo_core::probe::copy_rate(copy_mb, 3),
+            rayon::current_num_threads(),
+        )
+    });
+    let d = PyDict::new(py);
+    d.set_item("dgemm_flops", g)?;
+    d.set_item("copy_bytes_per_s", c)?;
+    d.set_item("simd", spanbo_core::simd::width_name())?;
+    d.set_item("threads", t)?;
+    Ok(d)
+}
+
 #[pymodule]
 fn _solver(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_function(wrap_pyfunction!(machine_probe, m)?)?;
     m.add("__version__", spanbo_core::VERSION)?;
     m.add("SolverError", m.py().get_type::<SolverError>())?;
     m.add_class::<PlateSimulation>()?;
