@@ -509,7 +509,8 @@ def bench(resolution, steps, amplitude, k, cache_dir, as_json):
         "compute_s": compute_s,
         "roofline_s": roofline_s,
         "efficiency": roofline_s / per,
-        **m,
+        **{k: v for k, v in m.items() if k != "threads"},
+        "solver_threads": m["threads"],
     }
     click.echo(
         f"{resolution}: {cells} cells {tuple(info['cells'])}, {info['points']} points, "

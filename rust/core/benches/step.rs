@@ -4,6 +4,7 @@
 //! box, solution everywhere), and reports the kernels' times and the peak memory.
 //!
 //! Run: `cargo bench --bench step` (optional arguments: steps, resolution quick|standard|fine).
+//! `spanbo bench` times a whole plate run against the machine's measured limits.
 
 use spanbo_core::fdm::{FdmWorkspace, KCoef};
 use spanbo_core::operators::{CellBox, Layout};
@@ -28,6 +29,15 @@ fn peak_rss_mb() -> f64 {
 }
 
 fn main() {
+    // All solver work on one pool, entered once (as the Python binding does), so the
+    // parallel loops start on pool threads instead of handing off from this one.
+    rayon::ThreadPoolBuilder::new()
+        .build()
+        .expect("thread pool")
+        .install(run);
+}
+
+fn run() {
     let args: Vec<String> = std::env::args()
         .skip(1)
         .filter(|a| !a.starts_with("--"))
