@@ -30,6 +30,14 @@
 //! sides; a restriction only drops rows of the 1-D eigenvector matrices (and, along z,
 //! embeds or extracts the box range of the lines), so the
 //! restricted solve is exactly `R_out K^-1 R_in^T`.
+//!
+//! Speed: the Thomas pivots depend on the operator only, so [`FdmSolver::prepare`]
+//! keeps them for a run's operators and a step's line solves do no division; every
+//! loop of the line solves runs at the CPU's full vector width ([`crate::wide!`]). A
+//! batch from a box to itself (the force-system build) transforms only the z-planes
+//! where each right-hand side is not zero and solves each z-line on the box's range
+//! only, exactly (partial fractions and a Schur complement, see
+//! [`FdmSolver::batch_restricted`]); its transforms act on the whole batch.
 
 #![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
 
