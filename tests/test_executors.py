@@ -130,6 +130,23 @@ def test_jobqueue_arguments_follow_the_config():
     assert kw["cores"] == 8 and kw["processes"] == 1 and kw["queue"] == "compute"
     assert kw["walltime"] == "04:00:00" and "account" not in kw
     assert "export RAYON_NUM_THREADS=8" in kw["job_script_prologue"]
+    # a worker whose scheduler is gone exits, so a killed driver leaves no job running
+    assert kw["death_timeout"] > 0
+    assert "log_directory" not in kw
+
+
+def test_jobs_are_named_after_their_run_directory(tmp_path):
+    from spanbo.config import from_dict
+    from spanbo.dask_executor import job_name, jobqueue_kwargs
+
+    e = from_dict({"executor": {"kind": "dask", "jobqueue": "slurm"}}).executor
+    a = jobqueue_kwargs(e, 1, tmp_path / "a")
+    again = jobqueue_kwargs(e, 1, tmp_path / "x" / ".." / "a")
+    b = jobqueue_kwargs(e, 1, tmp_path / "b")
+    assert a["job_name"] == again["job_name"] == job_name(tmp_path / "a")
+    assert a["job_name"] != b["job_name"]
+    assert a["job_name"].startswith("spanbo-")
+    assert a["log_directory"] == str(tmp_path / "a" / "dask-logs")
 
 
 def _children(pid):

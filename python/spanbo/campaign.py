@@ -149,7 +149,7 @@ class RunDir:
                 )
             return state
         # a run that stopped before its first state was written left only these behind
-        own = {"config.toml", "run.json", "ib-cache", "checkpoints", "figures"}
+        own = {"config.toml", "run.json", "ib-cache", "checkpoints", "figures", "dask-logs"}
         if p.exists() and any(f.name not in own and not is_temporary(f.name) for f in p.iterdir()):
             raise ConfigError(f"--out: {p} is not empty and holds no spanbo run")
         p.mkdir(parents=True, exist_ok=True)
@@ -287,12 +287,18 @@ class Campaign:
         from .executors import InlineExecutor
 
         t0 = time.time()
-        if self.out:
-            state = self.out.prepare(self.cfg)
-            if state is not None:
-                self._resume(state)
-            self.out.write_meta(self.cfg, resumed=state is not None)
-            self._save()
+        try:
+            if self.out:
+                state = self.out.prepare(self.cfg)
+                if state is not None:
+                    self._resume(state)
+                self.out.write_meta(self.cfg, resumed=state is not None)
+                self._save()
+        except BaseException:
+            # a refused run directory: stop the executor's workers (a cluster's jobs) too
+            if executor is not None:
+                executor.shutdown()
+            raise
         executor = executor or InlineExecutor()
         bar = None
         if self.progress:

@@ -108,7 +108,7 @@ def _run_campaign(cfg, out, quiet: bool, as_json: bool) -> None:
     camp = Campaign(cfg, out, progress=not quiet)
     try:
         with sigterm_as_exit():
-            res = camp.run(make_executor(cfg))
+            res = camp.run(make_executor(cfg, out))
     except SystemExit as e:
         if e.code != 143:
             raise

@@ -11,20 +11,56 @@
 A worker that dies mid-evaluation makes the scheduler run the task again elsewhere, up
 to ``retries`` times (Dask's allowed-failures); after that the evaluation is recorded
 as failed ("worker died") and the campaign goes on.
+
+With ``jobqueue``, a job that ends (cancelled, its walltime reached, its node lost) is
+replaced by a new one, so the campaign keeps ``workers`` jobs; the jobs are stopped when
+the campaign ends or is stopped. A driver killed outright cannot stop them, so two
+things do: each worker exits once it has lost its scheduler for ``DEATH_TIMEOUT_S``,
+and on SLURM, a campaign starting in a run directory first cancels the jobs that an
+earlier driver of the same directory left in the queue (the jobs are named after it).
 """
 
 from __future__ import annotations
 
 import functools
+import getpass
+import hashlib
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 from .executors import _limit_threads, _run, threads_per_worker
 from .objectives.base import Evaluation
 
+# seconds a job's worker waits for a lost (or not yet reachable) scheduler before it exits
+DEATH_TIMEOUT_S = 60
+# seconds between checks that the cluster still has its jobs
+CHECK_S = 10.0
 
-def jobqueue_kwargs(cfg_executor, threads: int) -> dict:
-    """Keyword arguments of the dask-jobqueue cluster class for an executor config."""
+
+def job_name(out: str | Path | None) -> str:
+    """The batch-system name of a campaign's jobs: one per run directory."""
+    if out is None:
+        return "spanbo"
+    path = str(Path(out).resolve())
+    return f"spanbo-{hashlib.sha256(path.encode()).hexdigest()[:10]}"
+
+
+def jobqueue_kwargs(cfg_executor, threads: int, out: str | Path | None = None) -> dict:
+    """Keyword arguments of the dask-jobqueue cluster class for an executor config
+    (``out``: the run directory, which gets the jobs' logs in ``dask-logs/``)."""
     e = cfg_executor
-    kw = {"cores": threads, "processes": 1, "memory": e.memory or "4GB"}
+    kw = {
+        "cores": threads,
+        "processes": 1,
+        "memory": e.memory or "4GB",
+        "job_name": job_name(out),
+        "death_timeout": DEATH_TIMEOUT_S,
+    }
+    if out is not None:
+        kw["log_directory"] = str(Path(out).resolve() / "dask-logs")
     if e.queue:
         kw["queue"] = e.queue
     if e.walltime:
@@ -39,8 +75,38 @@ def jobqueue_kwargs(cfg_executor, threads: int) -> dict:
     return kw
 
 
+def cancel_leftover_jobs(name: str) -> list[str]:
+    """Cancel this user's SLURM jobs called ``name`` (left behind by a driver that was
+    killed); returns their ids."""
+    user = getpass.getuser()
+    try:
+        ids = subprocess.run(
+            ["squeue", "-h", "-u", user, "-n", name, "-o", "%i"],
+            capture_output=True,
+            text=True,
+            check=True,
+            timeout=60,
+        ).stdout.split()
+        if ids:
+            subprocess.run(["scancel", *ids], capture_output=True, check=True, timeout=60)
+    except (OSError, subprocess.SubprocessError) as e:
+        from .config import ConfigError
+
+        raise ConfigError(f"executor.jobqueue: cannot query the SLURM queue ({e})") from None
+    return ids
+
+
+def _run_in_job(objective, x: dict, threads: int) -> Evaluation:
+    """An evaluation on a Dask worker; a batch job's id goes into its info."""
+    ev = _run(objective, x, threads)
+    job = os.environ.get("SLURM_JOB_ID") or os.environ.get("PBS_JOBID")
+    if job:
+        ev.info.setdefault("job", job)
+    return ev
+
+
 class DaskExecutor:
-    def __init__(self, cfg_executor):
+    def __init__(self, cfg_executor, out: str | Path | None = None):
         import dask
         from dask.distributed import Client, LocalCluster
 
@@ -48,6 +114,8 @@ class DaskExecutor:
         self.capacity = e.workers
         self.threads = threads_per_worker(e.workers, e.threads)
         self.cluster = None
+        self.jobs = 0  # batch jobs kept running (jobqueue only)
+        self._checked = time.monotonic()
         dask.config.set({"distributed.scheduler.allowed-failures": e.retries})
         if e.address:
             self.client = Client(e.address)
@@ -61,8 +129,20 @@ class DaskExecutor:
                     "executor.jobqueue: needs dask-jobqueue (pip install 'spanbo[cluster]')"
                 ) from None
             cls = {"slurm": dask_jobqueue.SLURMCluster, "pbs": dask_jobqueue.PBSCluster}[e.jobqueue]
-            self.cluster = cls(**jobqueue_kwargs(e, self.threads))
+            kw = jobqueue_kwargs(e, self.threads, out)
+            if e.jobqueue == "slurm" and out is not None:
+                left = cancel_leftover_jobs(kw["job_name"])
+                if left:
+                    print(
+                        f"cancelled {len(left)} job(s) left by an earlier driver of this run: "
+                        + " ".join(left),
+                        file=sys.stderr,
+                    )
+            if "log_directory" in kw:
+                Path(kw["log_directory"]).mkdir(parents=True, exist_ok=True)
+            self.cluster = cls(**kw)
             self.cluster.scale(jobs=e.workers)
+            self.jobs = e.workers
             self.client = Client(self.cluster)
         else:
             env = {
@@ -86,12 +166,27 @@ class DaskExecutor:
         self.client.register_worker_callbacks(functools.partial(_limit_threads, self.threads))
 
     def submit(self, objective, x):
-        return self.client.submit(_run, objective, x, self.threads, pure=False)
+        return self.client.submit(_run_in_job, objective, x, self.threads, pure=False)
+
+    def _keep_jobs(self) -> None:
+        """Submit again the jobs that ended: dask-jobqueue forgets a job whose worker
+        has been gone for ``distributed.deploy.lost-worker-timeout`` and starts its
+        replacement on the next ``scale``."""
+        if self.jobs and time.monotonic() - self._checked >= CHECK_S:
+            self._checked = time.monotonic()
+            self.cluster.scale(jobs=self.jobs)
 
     def wait_any(self, handles):
-        from dask.distributed import wait
+        from dask.distributed import TimeoutError, wait
 
-        done, _ = wait(handles, return_when="FIRST_COMPLETED")
+        while True:
+            self._keep_jobs()
+            try:
+                done, _ = wait(handles, timeout=CHECK_S, return_when="FIRST_COMPLETED")
+            except TimeoutError:
+                done = set()
+            if done:
+                break
         out = []
         for fut in done:
             if fut.status == "finished":

@@ -171,13 +171,13 @@ class ProcessExecutor:
         self._pool.shutdown(wait=False, cancel_futures=True)
 
 
-def make_executor(cfg):
-    """The executor a config asks for."""
+def make_executor(cfg, out=None):
+    """The executor a config asks for (``out``: the run directory, if any)."""
     e = cfg.executor
     if e.kind == "dask":
         from .dask_executor import DaskExecutor
 
-        return DaskExecutor(e)
+        return DaskExecutor(e, out)
     if e.workers == 1:
         return InlineExecutor(e.threads)
     return ProcessExecutor(e.workers, e.threads, e.retries)

@@ -53,7 +53,7 @@ def run(raw: dict, workers: int, threads: int, out: Path) -> tuple[float, object
     }
     cfg = from_dict(raw)
     t0 = time.time()
-    res = Campaign(cfg, out, progress=False).run(make_executor(cfg))
+    res = Campaign(cfg, out, progress=False).run(make_executor(cfg, out))
     return time.time() - t0, res
 
 
