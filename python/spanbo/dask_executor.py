@@ -96,6 +96,26 @@ def cancel_leftover_jobs(name: str) -> list[str]:
     return ids
 
 
+def test_job_script(script: str) -> str | None:
+    """What SLURM says against a job script (``sbatch --test-only``: a wrong partition,
+    account, walltime or memory), or None when it would accept it."""
+    import tempfile
+
+    with tempfile.NamedTemporaryFile("w", suffix=".sh") as f:
+        f.write(script)
+        f.flush()
+        try:
+            p = subprocess.run(
+                ["sbatch", "--test-only", f.name], capture_output=True, text=True, timeout=60
+            )
+        except (OSError, subprocess.SubprocessError) as e:
+            return f"sbatch: {e}"
+    if p.returncode == 0:
+        return None
+    lines = [line.strip() for line in p.stderr.splitlines() if line.strip()]
+    return lines[0] if lines else f"sbatch --test-only exited with {p.returncode}"
+
+
 def _run_in_job(objective, x: dict, threads: int) -> Evaluation:
     """An evaluation on a Dask worker; a batch job's id goes into its info."""
     ev = _run(objective, x, threads)
@@ -141,8 +161,15 @@ class DaskExecutor:
             if "log_directory" in kw:
                 Path(kw["log_directory"]).mkdir(parents=True, exist_ok=True)
             self.cluster = cls(**kw)
-            self.cluster.scale(jobs=e.workers)
             self.jobs = e.workers
+            if e.jobqueue == "slurm":
+                problem = test_job_script(self.cluster.job_script())
+                if problem:
+                    self.cluster.close()
+                    from .config import ConfigError
+
+                    raise ConfigError(f"executor: SLURM refuses the job: {problem}")
+            self.cluster.scale(jobs=self.jobs)
             self.client = Client(self.cluster)
         else:
             env = {

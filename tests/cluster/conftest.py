@@ -8,6 +8,7 @@ Dask workers, the commands they ran) may be left."""
 
 from __future__ import annotations
 
+import getpass
 import json
 import os
 import subprocess
@@ -65,9 +66,12 @@ def slurm() -> str:
 
 
 def squeue() -> list[str]:
-    """The jobs in the queue, one ``id name state`` line each."""
+    """This user's jobs in the queue, one ``id name state`` line each."""
     out = subprocess.run(
-        ["squeue", "-h", "-o", "%i %j %T"], capture_output=True, text=True, check=True
+        ["squeue", "-h", "-u", getpass.getuser(), "-o", "%i %j %T"],
+        capture_output=True,
+        text=True,
+        check=True,
     )
     return out.stdout.split("\n")[:-1] if out.stdout else []
 

@@ -131,7 +131,8 @@ up() {
     write_conf
     start_munge
     if ! alive "$DIR/run/slurmctld.pid" slurmctld; then
-        nice -n 19 slurmctld -f "$CONF" >&2 || die "slurmctld did not start ($DIR/log/slurmctld.log)"
+        # -c: no jobs recovered from an earlier cluster of this directory
+        nice -n 19 slurmctld -c -f "$CONF" >&2 || die "slurmctld did not start ($DIR/log/slurmctld.log)"
     fi
     if ! alive "$DIR/run/slurmd.pid" slurmd; then
         nice -n 19 slurmd -f "$CONF" -N "$NODE" >&2 || die "slurmd did not start ($DIR/log/slurmd.log)"

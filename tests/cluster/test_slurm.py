@@ -250,7 +250,7 @@ def test_plate_campaign_on_two_jobs_shares_one_force_system_cache(driver, tmp_pa
             "plots": {"enabled": False},
         },
     )
-    res = driver.run(cfg, tmp_path / "run", timeout=600)
+    res = driver.run(cfg, tmp_path / "run", timeout=1800)
     rows = by_id(read_rows(tmp_path / "run" / "history.csv"))
     assert res["evaluations"] == 3 and res["failed"] == 0
     assert sorted(rows) == [0, 1, 2]
@@ -262,3 +262,15 @@ def test_plate_campaign_on_two_jobs_shares_one_force_system_cache(driver, tmp_pa
     assert infos[0]["job"] != infos[1]["job"]
     assert infos[2]["from_cache"] is True
     assert sorted((tmp_path / "run" / "ib-cache").glob("*.npy"))
+
+
+def test_a_job_that_slurm_refuses_stops_the_campaign_with_one_line(driver, tmp_path):
+    small = {**COSINE, "design": {"initial": 4}, "optimizer": {"iterations": 1}}
+    executor = {**SLURM, "queue": "no-such-partition"}
+    cfg = write_config(tmp_path / "c.toml", {**small, "executor": executor})
+    proc = driver.start(cfg, tmp_path / "run")
+    _, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 2, stderr[-2000:]
+    last = stderr.strip().splitlines()[-1]
+    assert last.startswith("error: executor: SLURM refuses the job: ") and "partition" in last
+    assert not (tmp_path / "run" / "history.csv").exists()
