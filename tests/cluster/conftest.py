@@ -134,7 +134,7 @@ class Driver:
 @pytest.fixture
 def driver(slurm, tmp_path):
     """A :class:`Driver`; afterwards, the queue is empty and none of the test's processes
-    is left (waiting up to a minute for jobs that are being cancelled)."""
+    is left (waiting up to two minutes for jobs that are being cancelled)."""
     tag = uuid.uuid4().hex
     env = {
         **os.environ,
@@ -152,7 +152,9 @@ def driver(slurm, tmp_path):
         )
     assert not squeue(), f"jobs in the queue before the test: {squeue()}"
     yield Driver(env, tmp_path)
-    deadline = time.time() + 60
+    # a worker busy in a solver step takes up to about 75 s to close once its scheduler
+    # is gone (its own close timeout, then its nanny's)
+    deadline = time.time() + 120
     while time.time() < deadline and (squeue() or tagged_processes(tag)):
         time.sleep(1)
     left_jobs, left_procs = squeue(), tagged_processes(tag)
