@@ -15,9 +15,12 @@ as failed ("worker died") and the campaign goes on.
 With ``jobqueue``, a job that ends (cancelled, its walltime reached, its node lost) is
 replaced by a new one, so the campaign keeps ``workers`` jobs; the jobs are stopped when
 the campaign ends or is stopped. A driver killed outright cannot stop them, so two
-things do: each worker exits once it has lost its scheduler for ``DEATH_TIMEOUT_S``,
-and on SLURM, a campaign starting in a run directory first cancels the jobs that an
-earlier driver of the same directory left in the queue (the jobs are named after it).
+things do: each worker exits when its connection to the scheduler breaks (and one that
+cannot reach its scheduler gives up after ``DEATH_TIMEOUT_S``), and on SLURM, a
+campaign starting in a run directory first cancels the jobs that an earlier driver of
+the same directory left in the queue (the jobs are named after it). Before it submits
+anything, a SLURM campaign has ``sbatch --test-only`` check its job script, so a
+partition, account or limit the site refuses stops it with one line.
 """
 
 from __future__ import annotations

@@ -274,3 +274,18 @@ def test_a_job_that_slurm_refuses_stops_the_campaign_with_one_line(driver, tmp_p
     last = stderr.strip().splitlines()[-1]
     assert last.startswith("error: executor: SLURM refuses the job: ") and "partition" in last
     assert not (tmp_path / "run" / "history.csv").exists()
+
+
+def test_a_stopped_driver_cancels_its_jobs(driver, tmp_path):
+    """SIGTERM to the driver (its own job's time limit, ``scancel`` of it): it exits
+    with 143 and its jobs leave the queue (the fixture), the evaluations in flight
+    with them."""
+    log = tmp_path / "started.log"
+    cfg = write_config(tmp_path / "c.toml", command_campaign(log, 60, initial=4, iterations=0))
+    proc = driver.start(cfg, tmp_path / "run")
+    wait_for(lambda: len({s[0] for s in started(log)}) == 2, 120, "both jobs evaluating")
+    proc.send_signal(signal.SIGTERM)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 143, stderr[-2000:]
+    assert "stopped by SIGTERM" in stderr
+    assert not read_rows(tmp_path / "run" / "history.csv")  # nothing had finished
