@@ -37,8 +37,9 @@ from pathlib import Path
 from .executors import _limit_threads, _run, threads_per_worker
 from .objectives.base import Evaluation
 
-# seconds a job's worker waits for a lost (or not yet reachable) scheduler before it exits
-DEATH_TIMEOUT_S = 60
+# seconds a job's worker may take to start and reach its scheduler before it exits
+# (importing numpy, scipy and dask from a busy shared file system can take minutes)
+DEATH_TIMEOUT_S = 300
 # seconds between checks that the cluster still has its jobs
 CHECK_S = 10.0
 

@@ -117,7 +117,7 @@ class Driver:
             preexec_fn=lambda: os.nice(19),
         )
 
-    def run(self, config: Path, out: Path, timeout: float = 300) -> dict:
+    def run(self, config: Path, out: Path, timeout: float = 900) -> dict:
         proc = self.start(config, out)
         try:
             stdout, stderr = proc.communicate(timeout=timeout)

@@ -153,10 +153,10 @@ def test_a_cancelled_job_is_replaced_and_its_evaluation_retried(driver, tmp_path
     log = tmp_path / "started.log"
     cfg = write_config(tmp_path / "c.toml", command_campaign(log, 5, initial=4, iterations=3))
     proc = driver.start(cfg, tmp_path / "run")
-    wait_for(lambda: len({s[0] for s in started(log)}) == 2, 120, "both jobs evaluating")
+    wait_for(lambda: len({s[0] for s in started(log)}) == 2, 600, "both jobs evaluating")
     victim, _, x1, x2 = started(log)[0]
     subprocess.run(["scancel", victim], check=True)
-    stdout, stderr = proc.communicate(timeout=300)
+    stdout, stderr = proc.communicate(timeout=900)
     assert proc.returncode == 0, stderr[-2000:]
     rows = read_rows(tmp_path / "run" / "history.csv")
     assert sorted(by_id(rows)) == list(range(7))
@@ -188,7 +188,7 @@ def test_a_killed_driver_resumes_without_loss_or_repeat(driver, tmp_path):
 
     wait_for(
         lambda: len(recorded()) >= 2 and len(started(log)) >= len(recorded()) + 2,
-        180,
+        600,
         "two evaluations recorded and two in flight",
     )
     proc.send_signal(signal.SIGKILL)
@@ -225,7 +225,7 @@ def test_a_campaign_cancels_the_jobs_its_killed_driver_left(driver, tmp_path):
     small = {**COSINE, "design": {"initial": 4}, "optimizer": {"iterations": 1}}
     cfg = write_config(tmp_path / "c.toml", {**small, "executor": {**SLURM, "workers": 1}})
     proc = driver.start(cfg, out)
-    stdout, stderr = proc.communicate(timeout=300)
+    stdout, stderr = proc.communicate(timeout=900)
     assert proc.returncode == 0, stderr[-2000:]
     assert f"cancelled 1 job(s) left by an earlier driver of this run: {left}" in stderr
     assert len(read_rows(out / "history.csv")) == 5
@@ -246,7 +246,8 @@ def test_plate_campaign_on_two_jobs_shares_one_force_system_cache(driver, tmp_pa
             "variables": {"A": [0.8, 1.0], "k": [0.8, 1.0]},
             "design": {"initial": 2},
             "optimizer": {"iterations": 1},
-            "executor": {**SLURM, "memory": "2GB"},
+            # a walltime that several evaluations fit in (README: walltime and checkpoints)
+            "executor": {**SLURM, "memory": "2GB", "walltime": "01:00:00"},
             "plots": {"enabled": False},
         },
     )
@@ -269,7 +270,7 @@ def test_a_job_that_slurm_refuses_stops_the_campaign_with_one_line(driver, tmp_p
     executor = {**SLURM, "queue": "no-such-partition"}
     cfg = write_config(tmp_path / "c.toml", {**small, "executor": executor})
     proc = driver.start(cfg, tmp_path / "run")
-    _, stderr = proc.communicate(timeout=300)
+    _, stderr = proc.communicate(timeout=900)
     assert proc.returncode == 2, stderr[-2000:]
     last = stderr.strip().splitlines()[-1]
     assert last.startswith("error: executor: SLURM refuses the job: ") and "partition" in last
@@ -283,7 +284,7 @@ def test_a_stopped_driver_cancels_its_jobs(driver, tmp_path):
     log = tmp_path / "started.log"
     cfg = write_config(tmp_path / "c.toml", command_campaign(log, 60, initial=4, iterations=0))
     proc = driver.start(cfg, tmp_path / "run")
-    wait_for(lambda: len({s[0] for s in started(log)}) == 2, 120, "both jobs evaluating")
+    wait_for(lambda: len({s[0] for s in started(log)}) == 2, 600, "both jobs evaluating")
     proc.send_signal(signal.SIGTERM)
     _, stderr = proc.communicate(timeout=120)
     assert proc.returncode == 143, stderr[-2000:]
