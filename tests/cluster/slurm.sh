@@ -62,7 +62,8 @@ node_state() {
 
 write_conf() {
     local cpus mem
-    cpus=$(nproc)
+    # nproc alone would answer OMP_NUM_THREADS (set to 1 for the tests)
+    cpus=$(env -u OMP_NUM_THREADS -u OMP_THREAD_LIMIT nproc)
     # slurmd drains a node that has less memory than configured: leave 5% aside
     mem=$(awk '/^MemTotal:/ { printf "%d", $2 / 1024 * 0.95 }' /proc/meminfo)
     cat >"$CONF.new" <<EOF
@@ -141,7 +142,7 @@ up() {
     while [ $((SECONDS - t0)) -lt "$TIMEOUT" ]; do
         state=$(node_state)
         case "$state" in
-            idle) say "up: node $NODE idle ($(nproc) CPUs), SLURM_CONF=$CONF"
+            idle) say "up: node $NODE idle ($(sinfo -h -N -n "$NODE" -o %c) CPUs), SLURM_CONF=$CONF"
                   echo "export SLURM_CONF=$CONF"
                   return 0 ;;
             down*|drain*) scontrol update nodename="$NODE" state=resume >/dev/null 2>&1 || true ;;
