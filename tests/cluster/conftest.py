@@ -62,6 +62,9 @@ def slurm() -> str:
             pytest.fail(problem)
         pytest.skip(problem)
     os.environ["SLURM_CONF"] = conf
+    # The scheduler and its workers talk over loopback only (the one node is this
+    # machine; a real cluster uses its own network interface).
+    os.environ.setdefault("DASK_JOBQUEUE__SLURM__INTERFACE", "lo")
     return conf
 
 
