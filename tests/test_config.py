@@ -102,3 +102,20 @@ def test_embedded_default_is_the_shipped_paper_quick_config():
 
     shipped = Path(__file__).parent.parent / "configs" / "paper-quick.toml"
     assert from_dict(default_config()) == load(shipped)
+
+
+def test_a_newline_in_a_command_and_a_non_ascii_name_round_trip_through_toml(tmp_path):
+    cfg = from_dict(
+        {
+            "objective": {
+                "kind": "command",
+                "command": 'echo "a\\\\b" \'{α}\'\nprintf "%s\\n" {α}',
+                "shell": True,
+            },
+            "variables": {"α": [0.0, 1.0]},
+        }
+    )
+    assert "\n" in cfg.objective.command and cfg.names == ("α",)
+    p = tmp_path / "config.toml"
+    p.write_text(to_toml(cfg), encoding="utf-8")
+    assert load(p) == cfg

@@ -346,28 +346,16 @@ def load(path: str | Path) -> Config:
 
 
 # -- writing ---------------------------------------------------------------------------
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int | float):
-        return repr(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise TypeError(type(v))
-
-
 def to_toml(cfg: Config) -> str:
-    """The fully resolved configuration as TOML (every key, defaults included)."""
+    """The fully resolved configuration as TOML (every key, defaults included), written
+    by tomli-w so that any string (newlines, quotes, non-ASCII names) reads back."""
+    import tomli_w
+
     d = cfg.to_dict()
-    lines = [f"seed = {d['seed']}", ""]
+    doc = {"seed": d["seed"]}
     for sec in ("objective", "variables", "design", "optimizer", "executor", "plots"):
-        lines.append(f"[{sec}]")
-        for k, v in d[sec].items():
-            lines.append(f"{k} = {_toml_value(v)}")
-        lines.append("")
-    return "\n".join(lines)
+        doc[sec] = d[sec]
+    return tomli_w.dumps(doc)
 
 
 # Keys that may change when a run is resumed: they extend or steer it, not the study.
