@@ -64,7 +64,7 @@ def test_test_function_json_summary():
 def test_optimize_writes_history_config_and_figures(tmp_path):
     out = tmp_path / "run"
     p = spanbo("optimize", ROOT / "configs" / "cosine.toml", "--out", out, check=True)
-    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("[")]
+    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("#")]
     assert len(lines) == 35 and "best=" in lines[-1]
     rows = _rows(out)
     assert len(rows) == 35 and [r["id"] for r in rows] == [str(i) for i in range(35)]
@@ -95,7 +95,7 @@ def test_optimize_writes_history_config_and_figures(tmp_path):
     # a second run on the finished directory resumes, repeats nothing and ends the same
     again = spanbo("optimize", ROOT / "configs" / "cosine.toml", "--out", out, check=True)
     assert _rows(out) == rows
-    assert "[" not in "".join(ln[:1] for ln in again.stdout.splitlines())
+    assert "#" not in "".join(ln[:1] for ln in again.stdout.splitlines())
 
 
 def _write(tmp_path, name, text):

@@ -7,8 +7,11 @@ The run directory holds
   history.csv   one row per finished evaluation (append + fsync)
   result.json   the final summary
   figures/      PNG figures
+  .lock         held by the driver while it runs (runlock.py): one driver per directory
 Running again on the same directory resumes: finished evaluations are never repeated,
 evaluations that were in flight are run again, the hedge and the random streams go on.
+A damaged directory is repaired from what is intact or refused in one line naming the
+file (:func:`reconcile`); history.csv and state.json never silently disagree.
 """
 
 from __future__ import annotations
@@ -28,9 +31,10 @@ import numpy as np
 from . import __version__
 from .config import Config, ConfigError, incompatibilities, to_toml
 from .durable import is_temporary, write_atomic
-from .history import History, as_float, columns, read_rows
-from .loop import Optimizer, Proposal
+from .history import History, HistoryDamaged, as_float, check_rows, columns, read_rows
+from .loop import STATE_VERSION, Optimizer, Proposal
 from .objectives import ANALYTIC, Command, Evaluation, Objective
+from .runlock import LOCK_NAME, Locked, RunLock
 
 
 def make_objective(cfg: Config, out: Path | None = None) -> Objective:
@@ -127,38 +131,52 @@ class RunDir:
         self.history = path / "history.csv"
         self.result = path / "result.json"
         self.figures = path / "figures"
+        self.lock = RunLock(path)
 
     def prepare(self, cfg: Config) -> dict | None:
-        """Create the directory, or check that an existing one holds a compatible run.
-        Returns the stored optimiser state to resume from, or None for a new run.
-        Raises ConfigError (before anything is written) when the directory cannot be used."""
+        """Create the directory, take its lock, remove what interrupted writes left,
+        and check that an existing one holds a compatible run. Returns the stored
+        optimiser state to resume from, or None for a new run. Raises ConfigError
+        (nothing written but the directory and its lock file) when it cannot be used."""
         p = self.path
         if p.exists() and not p.is_dir():
             raise ConfigError(f"--out: {p} exists and is not a directory")
-        if self.state.exists():
-            try:
-                old = json.loads(self.run.read_text())["config"]
-                state = json.loads(self.state.read_text())
-            except (OSError, ValueError, KeyError) as e:
-                raise ConfigError(f"--out: {p} holds a damaged run ({e})") from None
-            diff = incompatibilities(old, cfg.to_dict())
-            if diff:
-                raise ConfigError(
-                    f"--out: {p} holds a run with another configuration; "
-                    "changed: " + "; ".join(diff)
-                )
-            return state
         # a run that stopped before its first state was written left only these behind
-        own = {"config.toml", "run.json", "ib-cache", "checkpoints", "figures"}
-        if p.exists() and any(f.name not in own and not is_temporary(f.name) for f in p.iterdir()):
+        own = {"config.toml", "run.json", "ib-cache", "checkpoints", "figures", LOCK_NAME}
+        if (
+            p.exists()
+            and not self.state.exists()
+            and any(f.name not in own and not is_temporary(f.name) for f in p.iterdir())
+        ):
             raise ConfigError(f"--out: {p} is not empty and holds no spanbo run")
-        p.mkdir(parents=True, exist_ok=True)
-        return None
+        try:
+            p.mkdir(parents=True, exist_ok=True)
+            self.lock.acquire()
+        except Locked as e:
+            raise ConfigError(f"--out: {e}") from None
+        except OSError as e:
+            raise ConfigError(f"--out: cannot write to {p} ({e.strerror or e})") from None
+        for f in p.iterdir():
+            if is_temporary(f.name):  # the holder of the lock is the only writer
+                f.unlink(missing_ok=True)
+        if not self.state.exists():
+            return None
+        old = read_json(self.run, dict)
+        if not isinstance(old.get("config"), dict):
+            raise ConfigError(f"{self.run}: damaged (no configuration)")
+        state = read_state(self.state)
+        diff = incompatibilities(old["config"], cfg.to_dict())
+        if diff:
+            raise ConfigError(
+                f"--out: {p} holds a run with another configuration; "
+                "changed: " + "; ".join(diff)
+            )
+        return state
 
     def write_meta(self, cfg: Config, resumed: bool) -> None:
         meta = {}
         if self.run.exists():
-            meta = json.loads(self.run.read_text())
+            meta = read_json(self.run, dict)
         meta.setdefault("created", _now())
         meta.setdefault("sessions", []).append(
             {
@@ -172,6 +190,128 @@ class RunDir:
         meta["config"] = cfg.to_dict()
         _write_atomic(self.run, json.dumps(meta, indent=1))
         _write_atomic(self.config, to_toml(cfg))
+
+
+def read_json(path: Path, kind: type):
+    """A JSON file that must hold a ``kind`` (dict or list), or one ConfigError line."""
+    try:
+        value = json.loads(path.read_bytes().decode("utf-8"))
+    except (OSError, ValueError) as e:
+        raise ConfigError(f"{path}: damaged ({type(e).__name__}: {str(e)[:80]})") from None
+    if not isinstance(value, kind):
+        raise ConfigError(f"{path}: damaged (holds a {type(value).__name__}, not an object)")
+    return value
+
+
+STATE_KEYS = ("initial", "issued_initial", "iteration", "next_id", "observations",
+              "pending", "done", "hedge")
+
+
+def read_state(path: Path) -> dict:
+    """state.json, checked to be an optimiser state of this version."""
+    st = read_json(path, dict)
+    if st.get("version") != STATE_VERSION:
+        raise ConfigError(f"{path}: damaged or of another version (version {st.get('version')!r})")
+    missing = [k for k in STATE_KEYS if k not in st]
+    if missing:
+        raise ConfigError(f"{path}: damaged (missing " + ", ".join(missing) + ")")
+    for k in ("observations", "pending", "done"):
+        if not isinstance(st[k], list) or not all(isinstance(o, dict) for o in st[k]):
+            raise ConfigError(f"{path}: damaged ({k} is not a list of records)")
+    return st
+
+
+def _ids(items) -> list[int]:
+    return [int(o["id"]) for o in items]
+
+
+def reconcile(rd: RunDir, cols: list[str], state: dict, repair: bool) -> list[dict]:
+    """The history rows, checked against the optimiser state. Every finished evaluation
+    of ``state`` must have its row, equal in point, value and status; a row may be ahead
+    of the state only for an evaluation the state holds as pending (its tell was not
+    saved). Rows missing from history.csv (lines lost from its middle or end) are
+    rebuilt from the state when ``repair`` (their timing, error text and info are
+    lost) and the file is rewritten in the order of the state; any other disagreement,
+    and any field that does not parse, raises one ConfigError line naming the file."""
+    path = rd.history
+    rows = read_rows(path)
+    check_rows(path, rows, cols)
+    names = cols[3 : cols.index("objective")]
+    try:
+        obs = {int(o["id"]): o for o in state["observations"]}
+        done = {int(p["id"]): p for p in state["done"]}
+        pending = set(_ids(state["pending"]))
+    except (KeyError, TypeError, ValueError):
+        raise ConfigError(f"{rd.state}: damaged (records without ids)") from None
+    by_id = {int(r["id"]): r for r in rows}
+    # a reader (not the driver) may see rows of proposals asked after the state it read
+    ahead = set() if repair else {i for i in by_id if i >= int(state["next_id"])}
+    extra = sorted(set(by_id) - set(obs) - pending - ahead)
+    if extra:
+        raise HistoryDamaged(
+            f"{path}: {_list(extra)} not in {rd.state.name}; "
+            "the two files are of different runs"
+        )
+    for i, o in obs.items():
+        r = by_id.get(i)
+        if r is None:
+            continue
+        try:
+            same = (
+                r["status"] == o["status"]
+                and [float(r[n]) for n in names] == [float(v) for v in o["x"]]
+                and (as_float(r["objective"]) == o["value"] or o["status"] != "ok")
+            )
+        except (KeyError, TypeError, ValueError):
+            same = False
+        if not same:
+            raise HistoryDamaged(
+                f"{path}: evaluation {i} differs from {rd.state.name} (point, value or status)"
+            )
+    missing = sorted(set(obs) - set(by_id))
+    if not missing:
+        return rows
+    if not repair or set(missing) - set(done):
+        raise HistoryDamaged(
+            f"{path}: the rows of {_list(missing)} are missing ({len(obs)} in "
+            f"{rd.state.name}); `spanbo optimize` on this directory rebuilds them"
+        )
+    members = [c[2:] for c in cols if c.startswith("p_")]
+    rebuilt = []
+    for i in _ids(state["observations"]):
+        r = by_id.get(i)
+        if r is None:
+            r = _rebuilt_row(done[i], obs[i], names, members, cols)
+        rebuilt.append(r)
+    rebuilt += [r for i, r in by_id.items() if i not in obs]  # ahead of the state
+    History(path, cols).rewrite(rebuilt)
+    print(
+        f"{path}: rebuilt the rows of {_list(missing)} from {rd.state.name} "
+        "(their timing, error text and info were lost)",
+        file=sys.stderr,
+    )
+    return read_rows(path)
+
+
+def _list(ids: list[int]) -> str:
+    """"evaluation 3" or "evaluations 3, 7, ..." (at most ten named)."""
+    more = f" and {len(ids) - 10} more" if len(ids) > 10 else ""
+    return ("evaluation " if len(ids) == 1 else "evaluations ") + ", ".join(
+        map(str, ids[:10])
+    ) + more
+
+
+def _rebuilt_row(p: dict, o: dict, names, members, cols) -> dict:
+    row = {c: "" for c in cols}
+    row.update(id=str(p["id"]), phase=p["phase"], iteration=str(p["iteration"]))
+    row.update({n: repr(float(v)) for n, v in zip(names, o["x"], strict=True)})
+    row.update(status=o["status"], objective="" if o["value"] is None else repr(o["value"]))
+    if p.get("member") is not None:
+        row["member"] = members[p["member"]]
+    for pre, key in (("p_", "probabilities"), ("G_", "gains")):
+        if p.get(key) is not None:
+            row.update({f"{pre}{m}": repr(float(v)) for m, v in zip(members, p[key], strict=True)})
+    return row
 
 
 class Campaign:
@@ -191,6 +331,7 @@ class Campaign:
         self.objective = make_objective(cfg, self.out.path if self.out else None)
         self.rows: list[dict] = []
         self._started: dict[int, str] = {}
+        self._opened = False
 
     # -- persistence ---------------------------------------------------------------
     def _save(self) -> None:
@@ -198,9 +339,12 @@ class Campaign:
             _write_atomic(self.out.state, json.dumps(self.opt.state()))
 
     def _resume(self, state: dict) -> None:
-        self.opt.load_state(state)
         self.history.repair()
-        rows = read_rows(self.out.history)
+        rows = reconcile(self.out, self.cols, state, repair=True)
+        try:
+            self.opt.load_state(state)
+        except (KeyError, TypeError, ValueError, IndexError) as e:
+            raise ConfigError(f"{self.out.state}: damaged ({type(e).__name__}: {e})") from None
         by_id = {int(r["id"]): r for r in rows}
         for pid in sorted(self.opt.pending):
             r = by_id.get(pid)
@@ -209,6 +353,24 @@ class Campaign:
                 self.opt.tell(pid, ev)
         self.rows = rows
         self._save()
+
+    def open(self) -> None:
+        """Take the run directory (its lock; refused in one ConfigError line while
+        another driver holds it), check it, and resume what it holds. Called by
+        :meth:`run` when not called before; call it first to refuse an unusable
+        directory before an executor is started."""
+        if self.out is None or self._opened:
+            return
+        try:
+            state = self.out.prepare(self.cfg)
+            if state is not None:
+                self._resume(state)
+            self.out.write_meta(self.cfg, resumed=state is not None)
+            self._save()
+        except BaseException:
+            self.out.lock.release()
+            raise
+        self._opened = True
 
     # -- the loop ------------------------------------------------------------------
     def _stop_asking(self, t0: float) -> str | None:
@@ -276,7 +438,9 @@ class Campaign:
         tag = f"it {p.iteration:3d}" if p.phase == "bo" else "initial"
         who = self.members[p.member] if p.member is not None else "LHS"
         best_s = f"{best:+.6g}" if best is not None else "-"
-        line = f"[{n:4d}/{self.total()}] {tag}  {pt}  f={val}  best={best_s}  {who}"
+        # the evaluation's id (as in history.csv and report, from 0), then how many of
+        # the planned evaluations have finished
+        line = f"#{p.id:<4d} [{n:4d}/{self.total()}] {tag}  {pt}  f={val}  best={best_s}  {who}"
         if ev.status != "ok":
             line += f"  ({ev.error[:120]})"
         return line
@@ -287,13 +451,20 @@ class Campaign:
         from .executors import InlineExecutor
 
         t0 = time.time()
-        if self.out:
-            state = self.out.prepare(self.cfg)
-            if state is not None:
-                self._resume(state)
-            self.out.write_meta(self.cfg, resumed=state is not None)
-            self._save()
-        executor = executor or InlineExecutor()
+        try:
+            try:
+                self.open()
+            except BaseException:
+                if executor is not None:
+                    executor.shutdown()
+                raise
+            return self._run(executor or InlineExecutor(), t0)
+        finally:
+            if self.out is not None:
+                self.out.lock.release()
+                self._opened = False
+
+    def _run(self, executor, t0: float) -> Result:
         bar = None
         if self.progress:
             from tqdm import tqdm
@@ -332,7 +503,14 @@ class Campaign:
                 bar.close()
             executor.shutdown()
         if self.opt.initial_remaining == 0 and not len(self.opt.data()[1]):
-            raise RuntimeError("every evaluation of the initial design failed; see history.csv")
+            obs = self.opt.s.observations
+            first = next((r["error"] for r in self.rows if r.get("error")), "")
+            where = f"; see {self.out.history}" if self.out else ""
+            raise ConfigError(
+                f"objective: all {len(obs)} evaluations of the initial design failed"
+                + (f", the first with: {first[:300]}" if first else "")
+                + where
+            )
         return self._result(time.time() - t0)
 
     def _submit(self, executor, p: Proposal):
@@ -375,9 +553,17 @@ def load_run(path: str | Path) -> tuple[Config, list[dict], dict]:
     rd = RunDir(Path(path))
     if not rd.state.exists():
         raise ConfigError(f"{path}: not a spanbo run directory (no state.json)")
-    meta = json.loads(rd.run.read_text())
-    cfg = from_dict(meta["config"])
-    return cfg, read_rows(rd.history), json.loads(rd.state.read_text())
+    meta = read_json(rd.run, dict)
+    try:
+        cfg = from_dict(meta["config"])
+    except (KeyError, ConfigError) as e:
+        raise ConfigError(f"{rd.run}: damaged configuration ({e})") from None
+    # the state first: a running driver appends a row before it saves the state
+    state = read_state(rd.state)
+    from .acquisition import default_portfolio
+
+    cols = columns(cfg.names, [m.name for m in default_portfolio()])
+    return cfg, reconcile(rd, cols, state, repair=False), state
 
 
 def summary_array(rows: list[dict], names) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -101,13 +101,15 @@ def main() -> None:
 
 def _run_campaign(cfg, out, quiet: bool, as_json: bool) -> None:
     from .campaign import Campaign
-    from .executors import make_executor
+    from .executors import make_executor, preflight
     from .solver import sigterm_as_exit
 
     _limit_blas_threads()
+    preflight(cfg)
     camp = Campaign(cfg, out, progress=not quiet)
     try:
         with sigterm_as_exit():
+            camp.open()  # the run directory's lock and checks, before any worker starts
             res = camp.run(make_executor(cfg))
     except SystemExit as e:
         if e.code != 143:

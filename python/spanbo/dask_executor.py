@@ -17,8 +17,53 @@ from __future__ import annotations
 
 import functools
 
+from .config import ConfigError
 from .executors import _limit_threads, _run, threads_per_worker
 from .objectives.base import Evaluation
+
+CONNECT_TIMEOUT_S = 5.0  # to reach an existing scheduler at ``address``
+
+INSTALL_HINT = "pip install 'spanbo[cluster]'"
+
+
+def _import_distributed():
+    """dask and dask.distributed, or a one-line ConfigError saying what to install."""
+    try:
+        import dask
+        import dask.distributed
+    except ImportError as e:
+        raise ConfigError(
+            f"executor.kind: 'dask' needs dask.distributed ({e.name or e} is not "
+            f"installed): {INSTALL_HINT}"
+        ) from None
+    return dask, dask.distributed
+
+
+def _check_reachable(address: str) -> None:
+    """Refuse an address no scheduler answers on within a few seconds, before Dask's own
+    connection retries (30 s by default) begin."""
+    import socket
+
+    from distributed.comm import parse_address
+    from distributed.comm.addressing import parse_host_port
+
+    key = "executor.address"
+    try:
+        scheme, loc = parse_address(address)
+    except ValueError as e:
+        raise ConfigError(f"{key}: {address!r} is not a Dask address ({e})") from None
+    if scheme not in ("tcp", "tls"):
+        return
+    try:
+        host, port = parse_host_port(loc)
+    except (ValueError, TypeError) as e:
+        raise ConfigError(f"{key}: {address!r} is not a host:port address ({e})") from None
+    try:
+        socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
+    except OSError as e:
+        raise ConfigError(
+            f"{key}: no Dask scheduler answers at {address!r} ({e.strerror or e})"
+        ) from None
 
 
 def jobqueue_kwargs(cfg_executor, threads: int) -> dict:
@@ -39,10 +84,24 @@ def jobqueue_kwargs(cfg_executor, threads: int) -> dict:
     return kw
 
 
+def check_available(cfg_executor) -> None:
+    """ConfigError unless this executor config can start: dask.distributed (and
+    dask-jobqueue for ``jobqueue``) installed, a scheduler answering at ``address``."""
+    e = cfg_executor
+    _import_distributed()
+    if e.jobqueue:
+        try:
+            import dask_jobqueue  # noqa: F401
+        except ImportError:
+            raise ConfigError(f"executor.jobqueue: needs dask-jobqueue: {INSTALL_HINT}") from None
+    if e.address:
+        _check_reachable(e.address)
+
+
 class DaskExecutor:
     def __init__(self, cfg_executor):
-        import dask
-        from dask.distributed import Client, LocalCluster
+        dask, distributed = _import_distributed()
+        Client, LocalCluster = distributed.Client, distributed.LocalCluster
 
         e = cfg_executor
         self.capacity = e.workers
@@ -50,16 +109,19 @@ class DaskExecutor:
         self.cluster = None
         dask.config.set({"distributed.scheduler.allowed-failures": e.retries})
         if e.address:
-            self.client = Client(e.address)
+            _check_reachable(e.address)
+            try:
+                self.client = Client(e.address, timeout=CONNECT_TIMEOUT_S)
+            except OSError as err:
+                raise ConfigError(
+                    f"executor.address: cannot connect to the Dask scheduler at "
+                    f"{e.address!r} ({err})"
+                ) from None
         elif e.jobqueue:
             try:
                 import dask_jobqueue
             except ImportError:
-                from .config import ConfigError
-
-                raise ConfigError(
-                    "executor.jobqueue: needs dask-jobqueue (pip install 'spanbo[cluster]')"
-                ) from None
+                raise ConfigError(f"executor.jobqueue: needs dask-jobqueue: {INSTALL_HINT}") from None
             cls = {"slurm": dask_jobqueue.SLURMCluster, "pbs": dask_jobqueue.PBSCluster}[e.jobqueue]
             self.cluster = cls(**jobqueue_kwargs(e, self.threads))
             self.cluster.scale(jobs=e.workers)

@@ -171,6 +171,16 @@ class ProcessExecutor:
         self._pool.shutdown(wait=False, cancel_futures=True)
 
 
+def preflight(cfg) -> None:
+    """Refuse, in one ConfigError line and before anything starts, an executor that
+    cannot start: Dask not installed, or no scheduler at ``address``."""
+    e = cfg.executor
+    if e.kind == "dask":
+        from .dask_executor import check_available
+
+        check_available(e)
+
+
 def make_executor(cfg):
     """The executor a config asks for."""
     e = cfg.executor

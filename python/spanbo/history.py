@@ -1,6 +1,8 @@
 """The evaluation history: one CSV row per finished evaluation, appended and fsynced
 at once so that nothing finished is lost on a crash; a torn last line (a crash while
-writing) is dropped on read."""
+writing) is dropped on read. Any other damage (bytes that are not UTF-8, a row with
+the wrong number of fields, a field that does not parse) raises
+:class:`HistoryDamaged`, whose message names the file and the line."""
 
 from __future__ import annotations
 
@@ -11,8 +13,14 @@ import math
 import os
 from pathlib import Path
 
+from .config import ConfigError
+
 FIXED = ("id", "phase", "iteration")
 TAIL = ("wall_s", "started", "finished", "error", "info")
+
+
+class HistoryDamaged(ConfigError):
+    """history.csv cannot be read as spanbo wrote it; one line naming the file."""
 
 
 def columns(names, members) -> list[str]:
@@ -79,20 +87,99 @@ class History:
         csv.writer(buf, lineterminator="\n").writerow([_fmt(row.get(c)) for c in self.cols])
         self._append_text(buf.getvalue())
 
+    def rewrite(self, rows: list[dict]) -> None:
+        """Replace the whole file by the header and ``rows``, atomically."""
+        from .durable import write_atomic
+
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        w.writerow(self.cols)
+        for row in rows:
+            w.writerow([_fmt(row.get(c)) for c in self.cols])
+        write_atomic(self.path, lambda f: f.write(buf.getvalue()))
+
     def read(self) -> list[dict[str, str]]:
         """All complete rows, as strings (a torn last line is ignored)."""
         return read_rows(self.path)
 
 
 def read_rows(path: str | Path) -> list[dict[str, str]]:
+    """Every complete row, as strings; a torn last line (no newline yet) is ignored.
+    Raises :class:`HistoryDamaged` for anything else that is not as written."""
     path = Path(path)
     if not path.exists():
         return []
-    text = path.read_text()
-    if text and not text.endswith("\n"):
-        text = text[: text.rfind("\n") + 1]
-    rows = list(csv.DictReader(io.StringIO(text)))
-    return [r for r in rows if None not in r and all(v is not None for v in r.values())]
+    data = path.read_bytes()
+    if data and not data.endswith(b"\n"):
+        data = data[: data.rfind(b"\n") + 1]
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = data[: e.start].count(b"\n") + 1
+        raise HistoryDamaged(f"{path}: line {line}: bytes that are not UTF-8 text") from None
+    if "\0" in text:
+        line = text[: text.index("\0")].count("\n") + 1
+        raise HistoryDamaged(f"{path}: line {line}: a NUL byte") from None
+    reader = csv.reader(io.StringIO(text))
+    try:
+        header = next(reader, None)
+        if header is None:
+            return []
+        rows = []
+        for fields_ in reader:
+            if len(fields_) != len(header):
+                raise HistoryDamaged(
+                    f"{path}: line {reader.line_num}: {len(fields_)} fields where the header "
+                    f"has {len(header)}"
+                )
+            rows.append(dict(zip(header, fields_, strict=True)))
+    except csv.Error as e:
+        raise HistoryDamaged(f"{path}: line {reader.line_num}: {e}") from None
+    return rows
+
+
+def check_rows(path: str | Path, rows: list[dict[str, str]], cols: list[str]) -> None:
+    """Raise :class:`HistoryDamaged` unless ``rows`` have exactly the columns ``cols``
+    and their fields parse: integer ids (each once), finite design variables, a status
+    of ok (with a finite objective) or failed, numbers or nothing in the numeric
+    columns, JSON or nothing in ``info``. Line numbers count the header as line 1."""
+    if rows and list(rows[0]) != list(cols):
+        raise HistoryDamaged(f"{path}: line 1: the header is not this run's columns")
+    variables = cols[len(FIXED) : cols.index("objective")]
+    optional = [c for c in cols if c.startswith(("p_", "G_"))] + ["wall_s"]
+    seen: set[int] = set()
+    for line, r in enumerate(rows, start=2):
+
+        def bad(what: str, line=line) -> HistoryDamaged:
+            return HistoryDamaged(f"{path}: line {line}: {what}")
+
+        try:
+            rid, _ = int(r["id"]), int(r["iteration"])
+        except ValueError:
+            raise bad("id or iteration is not an integer") from None
+        if rid in seen:
+            raise bad(f"evaluation {rid} appears twice")
+        seen.add(rid)
+        if r["status"] not in ("ok", "failed"):
+            raise bad(f"status {r['status'][:40]!r} is neither ok nor failed")
+        if r["phase"] not in ("initial", "bo"):
+            raise bad(f"phase {r['phase'][:40]!r} is neither initial nor bo")
+        must = variables + (["objective"] if r["status"] == "ok" else [])
+        for c in must + optional + ["objective"]:
+            v = r[c]
+            if v == "" and c not in must:
+                continue
+            try:
+                f = float(v)
+            except ValueError:
+                raise bad(f"{c} {v[:40]!r} is not a number") from None
+            if c in must and not math.isfinite(f):
+                raise bad(f"{c} {v[:40]!r} is not finite")
+        if r["info"]:
+            try:
+                json.loads(r["info"])
+            except ValueError:
+                raise bad("info is not JSON") from None
 
 
 def as_float(v: str) -> float | None:
