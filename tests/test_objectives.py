@@ -96,3 +96,69 @@ def _running(pid):
         return open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0] != "Z"
     except OSError:
         return True
+
+
+def _alive_below(marker):
+    """Processes still running whose command line holds ``marker``."""
+    out = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                cmd = open(f"/proc/{d}/cmdline", "rb").read()
+                state = open(f"/proc/{d}/stat").read().rsplit(")", 1)[1].split()[0]
+            except OSError:
+                continue
+            if marker.encode() in cmd and state not in ("Z", "X"):
+                out.append(int(d))
+    return out
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc, subreaper")
+def test_a_setsid_child_holding_stdout_does_not_stretch_a_timeout(tmp_path):
+    """The command's main process outlives the timeout while a `setsid` child holds
+    its stdout: the evaluation is a timeout within a second of it, and nothing the
+    command started survives it."""
+    marker = f"98.{os.getpid()}1"
+    c = Command(
+        f"setsid sleep {marker} & echo 0.5; sleep 30", ("A",), [(0, 1)], timeout=2.0, shell=True
+    )
+    t0 = time.time()
+    ev = c({"A": 0.5})
+    took = time.time() - t0
+    assert ev.status == "failed" and "timeout after 2 s" in ev.error
+    assert took < 3.0, took
+    assert _alive_below(marker) == []
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="/proc, subreaper")
+def test_a_daemon_is_killed_when_its_evaluation_ends(tmp_path):
+    """The command prints its result and exits, leaving daemons (setsid, and a double
+    fork that re-parents its child) holding stdout: the result counts at once, and the
+    daemons are gone when the evaluation ends."""
+    marker = f"97.{os.getpid()}2"
+    c = Command(
+        f"setsid sleep {marker} & (sh -c 'sleep {marker} &' &); echo 0.5",
+        ("A",),
+        [(0, 1)],
+        timeout=10.0,
+        shell=True,
+    )
+    t0 = time.time()
+    ev = c({"A": 0.5})
+    assert ev.status == "ok" and ev.value == 0.5
+    assert time.time() - t0 < 2.0
+    assert _alive_below(marker) == []
+
+
+def test_a_timeout_costs_no_more_than_a_second():
+    c = Command(PY + ' -c "import time; time.sleep(30)"', ("A",), [(0, 1)], timeout=1.0)
+    t0 = time.time()
+    ev = c({"A": 0.5})
+    assert ev.status == "failed" and "timeout" in ev.error
+    assert time.time() - t0 < 2.0
+
+
+def test_a_boolean_objective_is_refused():
+    c = Command("echo '{{\"objective\": true}}'", ("A",), [(0, 1)], shell=True)
+    ev = c({"A": 0.5})
+    assert ev.status == "failed" and "not a number" in ev.error

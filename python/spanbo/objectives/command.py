@@ -15,6 +15,7 @@ import os
 import shlex
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -24,13 +25,20 @@ _SUPERVISE = str(Path(__file__).with_name("supervise.py"))
 
 
 def _stop(proc: subprocess.Popen) -> None:
-    """Stop a running command: SIGTERM (the supervisor stops the command's process
-    group), then SIGKILL if it has not gone after a grace period."""
+    """Stop a running command: SIGTERM to its supervisor, which stops everything the
+    command started (SIGTERM, then SIGKILL after its grace period) and exits; SIGKILL
+    to a supervisor that has not gone within a few seconds more."""
     proc.terminate()
     try:
-        proc.wait(15)
+        proc.wait(5)
     except subprocess.TimeoutExpired:
         proc.kill()
+        proc.wait()
+
+
+def _read(f) -> str:
+    f.seek(0)
+    return f.read().decode("utf-8", errors="replace")
 
 
 def _tail(text: str, n: int = 400) -> str:
@@ -84,28 +92,31 @@ class Command(Objective):
         if os.name == "posix":  # the command and its children stop with the evaluation
             argv = [sys.executable, "-I", _SUPERVISE, str(os.getpid()), *argv]
         t0 = time.time()
-        try:
-            proc = subprocess.Popen(
-                argv,
-                stdout=subprocess.PIPE,
-                stderr=subprocess.PIPE,
-                text=True,
-                cwd=self.workdir,
-                env=env,
-                stdin=subprocess.DEVNULL,
-            )
-        except OSError as e:
-            return Evaluation.failed(f"cannot run {cmd!r}: {e}")
-        with proc:
+        # output goes to files, not pipes: the evaluation ends when the command's main
+        # process exits, even if a child it left behind still holds a copy of stdout
+        with tempfile.TemporaryFile() as fout, tempfile.TemporaryFile() as ferr:
             try:
-                out, err = proc.communicate(timeout=self.timeout)
+                proc = subprocess.Popen(
+                    argv,
+                    stdout=fout,
+                    stderr=ferr,
+                    cwd=self.workdir,
+                    env=env,
+                    stdin=subprocess.DEVNULL,
+                )
+            except OSError as e:
+                return Evaluation.failed(f"cannot run {cmd[:200]!r}: {e}")
+            try:
+                proc.wait(timeout=self.timeout)
             except subprocess.TimeoutExpired:
                 _stop(proc)
-                err = proc.communicate()[1]
-                return Evaluation.failed(f"timeout after {self.timeout:g} s: {_tail(err)}".strip())
+                return Evaluation.failed(
+                    f"timeout after {self.timeout:g} s: {_tail(_read(ferr))}".strip()
+                )
             except BaseException:  # SIGTERM as SystemExit, Ctrl-C: stop the command too
                 _stop(proc)
                 raise
+            out, err = _read(fout), _read(ferr)
         wall = time.time() - t0
         if proc.returncode != 0:
             return Evaluation.failed(
@@ -121,7 +132,12 @@ class Command(Objective):
                 obj = json.loads(last)
                 if self.key not in obj:
                     return Evaluation.failed(f"output JSON has no key {self.key!r}: {last[:200]}")
-                value = float(obj[self.key])
+                raw = obj[self.key]
+                if isinstance(raw, bool) or not isinstance(raw, int | float):
+                    return Evaluation.failed(
+                        f"output JSON's {self.key!r} is not a number: {json.dumps(raw)[:100]}"
+                    )
+                value = float(raw)
                 info = {k: v for k, v in obj.items() if isinstance(v, int | float | str)}
             else:
                 value = float(last)
