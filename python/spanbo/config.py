@@ -18,6 +18,17 @@ class ConfigError(ValueError):
     """A bad configuration value; ``str()`` is one line naming the key."""
 
 
+# Upper limits, so that an extreme value is refused at once rather than run for hours
+# or allocate without end.
+MAX_STRING = 100_000  # characters of any string (a command line is at most 128 KiB)
+MAX_WORKERS = 256  # evaluations in flight
+MAX_THREADS = 1024
+MAX_INITIAL = 1000  # the optimal Latin hypercube's cost grows quickly with its size
+MAX_ITERATIONS = 100_000
+MAX_GRID = 1000  # plots.resolution, plots.contrast_grids: points per axis
+MAX_NOISE = 100.0  # optimizer.noise, in standard deviations of the objective
+
+
 def _check(cond: bool, key: str, msg: str) -> None:
     if not cond:
         raise ConfigError(f"{key}: {msg}")
@@ -51,7 +62,11 @@ class ObjectiveConfig:
         )
         if self.kind == "command":
             _check(bool(self.command.strip()), f"{p}.command", "required for kind = 'command'")
-        _check(self.timeout >= 0, f"{p}.timeout", "must be >= 0")
+        _check(
+            math.isfinite(self.timeout) and self.timeout >= 0,
+            f"{p}.timeout",
+            "must be >= 0 seconds and finite (0 = none)",
+        )
         _check(self.sense in ("max", "min"), f"{p}.sense", "must be 'max' or 'min'")
         _check(
             self.resolution in ("quick", "standard", "fine"),
@@ -59,7 +74,7 @@ class ObjectiveConfig:
             "must be quick, standard or fine",
         )
         _check(0 <= self.aoa <= 90, f"{p}.aoa", "must be in [0, 90] degrees")
-        _check(self.re > 0, f"{p}.re", "must be > 0")
+        _check(math.isfinite(self.re) and self.re > 0, f"{p}.re", "must be > 0 and finite")
         _check(self.periods >= 0, f"{p}.periods", "must be >= 0")
 
 
@@ -69,7 +84,7 @@ class DesignConfig:
     criterion: str = "ese"
 
     def validate(self, p: str) -> None:
-        _check(self.initial >= 2, f"{p}.initial", "must be >= 2")
+        _check(2 <= self.initial <= MAX_INITIAL, f"{p}.initial", f"must be in [2, {MAX_INITIAL}]")
         _check(
             self.criterion in ("ese", "maximin", "center", "centermaximin", "correlation"),
             f"{p}.criterion",
@@ -97,27 +112,35 @@ class OptimizerConfig:
     fantasy: str = "believer"  # pending points in parallel runs: believer or liar
 
     def validate(self, p: str) -> None:
-        _check(self.iterations >= 0, f"{p}.iterations", "must be >= 0")
+        _check(
+            0 <= self.iterations <= MAX_ITERATIONS,
+            f"{p}.iterations",
+            f"must be in [0, {MAX_ITERATIONS}]",
+        )
         _check(self.max_evaluations >= 0, f"{p}.max_evaluations", "must be >= 0")
         _check(self.max_wall_s >= 0, f"{p}.max_wall_s", "must be >= 0")
         _check(not math.isnan(self.target), f"{p}.target", "must be a number")
         _check(self.kernel in ("se", "matern52"), f"{p}.kernel", "must be 'se' or 'matern52'")
         _check(self.prior_mean in ("data", "ml"), f"{p}.prior_mean", "must be 'data' or 'ml'")
-        _check(self.restarts >= 0, f"{p}.restarts", "must be >= 0")
-        _check(self.noise >= 0, f"{p}.noise", "must be >= 0")
+        _check(0 <= self.restarts <= 100, f"{p}.restarts", "must be in [0, 100]")
+        _check(
+            0 <= self.noise <= MAX_NOISE,
+            f"{p}.noise",
+            f"must be in [0, {MAX_NOISE:g}] (standardised units; 0 = fitted)",
+        )
         _check(
             self.margin_units in ("standardised", "raw"),
             f"{p}.margin_units",
             "must be 'standardised' or 'raw'",
         )
-        _check(self.eta > 0, f"{p}.eta", "must be > 0")
+        _check(0 < self.eta < math.inf, f"{p}.eta", "must be > 0 and finite")
         _check(0 <= self.memory <= 1, f"{p}.memory", "must be in [0, 1]")
         _check(
-            self.raw_samples >= 16 and (self.raw_samples & (self.raw_samples - 1)) == 0,
+            16 <= self.raw_samples <= 2**20 and (self.raw_samples & (self.raw_samples - 1)) == 0,
             f"{p}.raw_samples",
-            "must be a power of two >= 16",
+            "must be a power of two in [16, 2^20]",
         )
-        _check(self.starts >= 1, f"{p}.starts", "must be >= 1")
+        _check(1 <= self.starts <= 100, f"{p}.starts", "must be in [1, 100]")
         _check(0 <= self.duplicate_tol < 0.5, f"{p}.duplicate_tol", "must be in [0, 0.5)")
         _check(self.fantasy in ("believer", "liar"), f"{p}.fantasy", "must be 'believer' or 'liar'")
 
@@ -148,9 +171,9 @@ class ExecutorConfig:
             "address and jobqueue need kind = 'dask'",
         )
         _check(self.kind in ("local", "dask"), f"{p}.kind", "must be 'local' or 'dask'")
-        _check(self.workers >= 1, f"{p}.workers", "must be >= 1")
-        _check(self.threads >= 0, f"{p}.threads", "must be >= 0")
-        _check(self.retries >= 0, f"{p}.retries", "must be >= 0")
+        _check(1 <= self.workers <= MAX_WORKERS, f"{p}.workers", f"must be in [1, {MAX_WORKERS}]")
+        _check(0 <= self.threads <= MAX_THREADS, f"{p}.threads", f"must be in [0, {MAX_THREADS}]")
+        _check(0 <= self.retries <= 100, f"{p}.retries", "must be in [0, 100]")
 
 
 @dataclass(frozen=True)
@@ -162,8 +185,12 @@ class PlotsConfig:
 
     def validate(self, p: str) -> None:
         _check(all(s >= 0 for s in self.snapshots), f"{p}.snapshots", "must be >= 0")
-        _check(self.resolution >= 5, f"{p}.resolution", "must be >= 5")
-        _check(all(g >= 2 for g in self.contrast_grids), f"{p}.contrast_grids", "must be >= 2")
+        _check(5 <= self.resolution <= MAX_GRID, f"{p}.resolution", f"must be in [5, {MAX_GRID}]")
+        _check(
+            all(2 <= g <= MAX_GRID for g in self.contrast_grids),
+            f"{p}.contrast_grids",
+            f"must be in [2, {MAX_GRID}]",
+        )
 
 
 @dataclass(frozen=True)
@@ -221,6 +248,12 @@ SECTIONS = {
 }
 
 
+def _short(value: Any) -> str:
+    """``repr`` of a value for a message, at most 60 characters."""
+    r = repr(value)
+    return r if len(r) <= 60 else r[:57] + "..."
+
+
 def _coerce(key: str, value: Any, typ: Any) -> Any:
     origin = get_origin(typ)
     if origin is tuple:
@@ -228,24 +261,29 @@ def _coerce(key: str, value: Any, typ: Any) -> Any:
         (inner, _ell) = get_args(typ)
         return tuple(_coerce(f"{key}[{i}]", v, inner) for i, v in enumerate(value))
     if typ is bool:
-        _check(isinstance(value, bool), key, f"must be true or false, got {value!r}")
+        _check(isinstance(value, bool), key, f"must be true or false, got {_short(value)}")
         return value
     if typ is int:
         _check(
             isinstance(value, int) and not isinstance(value, bool),
             key,
-            f"must be an integer, got {value!r}",
+            f"must be an integer, got {_short(value)}",
         )
         return value
     if typ is float:
         _check(
             isinstance(value, int | float) and not isinstance(value, bool),
             key,
-            f"must be a number, got {value!r}",
+            f"must be a number, got {_short(value)}",
         )
         return float(value)
     if typ is str:
-        _check(isinstance(value, str), key, f"must be a string, got {value!r}")
+        _check(isinstance(value, str), key, f"must be a string, got {_short(value)}")
+        _check(
+            len(value) <= MAX_STRING,
+            key,
+            f"a string of {len(value)} characters (at most {MAX_STRING})",
+        )
         return value
     raise TypeError(typ)  # pragma: no cover - schema error
 
@@ -255,22 +293,28 @@ def _section(cls, raw: Any, name: str):
     hints = get_type_hints(cls)
     known = {f.name for f in fields(cls)}
     for k in raw:
-        _check(k in known, f"{name}.{k}", "unknown key (known: " + ", ".join(sorted(known)) + ")")
+        _check(
+            k in known, f"{name}.{k[:60]}", "unknown key (known: " + ", ".join(sorted(known)) + ")"
+        )
     obj = cls(**{k: _coerce(f"{name}.{k}", v, hints[k]) for k, v in raw.items()})
     obj.validate(name)
     return obj
 
 
 def _variables(raw: Any) -> tuple[tuple[str, float, float], ...]:
+    from .history import is_reserved
+
     _check(isinstance(raw, dict), "variables", "must be a table of name = [low, high]")
     out = []
     for name, b in raw.items():
-        key = f"variables.{name}"
+        key = f"variables.{name[:60]}"
         _check(name.isidentifier(), key, "a variable name must be an identifier")
+        _check(not is_reserved(name), key, "the name of a history.csv column; choose another")
         _check(isinstance(b, list) and len(b) == 2, key, "must be [low, high]")
         lo, hi = (_coerce(key, v, float) for v in b)
         _check(math.isfinite(lo) and math.isfinite(hi), key, "bounds must be finite")
         _check(lo < hi, key, f"empty or inverted bounds [{lo:g}, {hi:g}]")
+        _check(math.isfinite(hi - lo), key, f"the width of [{lo:g}, {hi:g}] overflows")
         out.append((name, lo, hi))
     return tuple(out)
 
@@ -293,7 +337,7 @@ def from_dict(raw: dict[str, Any]) -> Config:
     """Validate a parsed TOML document."""
     top = {"seed", "variables", *SECTIONS}
     for k in raw:
-        _check(k in top, k, "unknown key (known: " + ", ".join(sorted(top)) + ")")
+        _check(k in top, k[:60], "unknown key (known: " + ", ".join(sorted(top)) + ")")
     kw: dict[str, Any] = {}
     if "seed" in raw:
         kw["seed"] = _coerce("seed", raw["seed"], int)
@@ -319,25 +363,103 @@ def from_dict(raw: dict[str, Any]) -> Config:
             + ", ".join(got),
         )
     if obj.kind == "command":
-        import string
-
-        used = {f for _, f, _, _ in string.Formatter().parse(obj.command) if f}
-        unknown = used - {n for n, _, _ in kw["variables"]}
-        _check(
-            not unknown,
-            "objective.command",
-            "template names undefined variables: " + ", ".join(sorted(unknown)),
-        )
+        _check_template(obj.command, kw["variables"])
+        if kw.get("executor", ExecutorConfig()).kind == "local":
+            _check_program(obj, kw["variables"])
+    if obj.kind == "plate":
+        _check_plate(obj, kw["variables"])
     return Config(**kw)
+
+
+def _check_template(command: str, variables) -> None:
+    """The command template names only design variables and renders (as the command
+    objective renders it) with every variable at its bounds."""
+    import string
+
+    key = "objective.command"
+    try:
+        used = {f for _, f, _, _ in string.Formatter().parse(command) if f is not None}
+    except ValueError as e:
+        raise ConfigError(f"{key}: not a template ({e}; write {{{{ and }}}} for braces)") from None
+    unknown = used - {n for n, _, _ in variables}
+    _check(
+        not unknown,
+        key,
+        "template names undefined variables: " + ", ".join(sorted(_short(u) for u in unknown)),
+    )
+    for i in (1, 2):
+        try:
+            command.format(**{n: repr(float(b[i - 1])) for n, *b in variables})
+        except (ValueError, KeyError, IndexError, AttributeError, TypeError) as e:
+            raise ConfigError(f"{key}: cannot fill in the template ({type(e).__name__}: {e})") from None
+
+
+def _check_program(obj: ObjectiveConfig, variables) -> None:
+    """On this machine (a local executor): ``workdir`` exists, and without a shell the
+    program is found (by path, or on PATH)."""
+    import os
+    import shlex
+    import shutil
+
+    if obj.workdir:
+        _check(Path(obj.workdir).is_dir(), "objective.workdir", f"no directory {obj.workdir!r}")
+    if obj.shell:
+        return
+    try:
+        argv = shlex.split(obj.command.format(**{n: repr(float(lo)) for n, lo, _ in variables}))
+    except ValueError as e:
+        raise ConfigError(f"objective.command: cannot be split into words ({e})") from None
+    _check(bool(argv), "objective.command", "is empty")
+    prog = argv[0]
+    if os.sep in prog:
+        path = Path(obj.workdir or ".") / prog
+        ok = path.is_file() and os.access(path, os.X_OK)
+    else:
+        ok = shutil.which(prog) is not None
+    _check(ok, "objective.command", f"no program {_short(prog)} (not found or not executable)")
+
+
+def _check_plate(obj: ObjectiveConfig, variables) -> None:
+    """The solver accepts the corners of the design box (A and k at both bounds) with
+    this angle of attack, Reynolds number and resolution."""
+    try:
+        from .solver import PlateSpec, SpecError, check_spec
+
+        check_spec(PlateSpec(A=0.0, k=0.0))
+    except ImportError:  # pragma: no cover - a build without the solver
+        return
+    b = {n: (lo, hi) for n, lo, hi in variables}
+    keys = {"A": "variables.A", "k": "variables.k", "aoa": "objective.aoa", "re": "objective.re"}
+    for a in b["A"]:
+        for k in b["k"]:
+            spec = PlateSpec(
+                A=a,
+                k=k,
+                resolution=obj.resolution,
+                aoa=obj.aoa,
+                re=obj.re,
+                design_a_max=max(1.0, b["A"][1]),
+                design_k_max=max(1.0, b["k"][1]),
+            )
+            try:
+                check_spec(spec)
+            except SpecError as e:
+                what = f"{e.param} = {e.what}" if e.param else e.what
+                raise ConfigError(f"{keys.get(e.param, 'objective')}: {what}") from None
 
 
 def load(path: str | Path) -> Config:
     """Read and validate a TOML file."""
     path = Path(path)
     try:
-        text = path.read_text()
+        data = path.read_bytes()
     except OSError as e:
         raise ConfigError(f"{path}: cannot read ({e.strerror})") from None
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = data[: e.start].count(b"\n") + 1
+        raise ConfigError(f"{path}: line {line}: bytes that are not UTF-8 text") from None
     try:
         raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

@@ -23,13 +23,19 @@ class HistoryDamaged(ConfigError):
     """history.csv cannot be read as spanbo wrote it; one line naming the file."""
 
 
+RESULT = ("objective", "status", "member")
+
+
+def is_reserved(name: str) -> bool:
+    """A name a design variable may not take: it is, or may become, a history column."""
+    return name in (*FIXED, *RESULT, *TAIL) or name.startswith(("p_", "G_"))
+
+
 def columns(names, members) -> list[str]:
     return [
         *FIXED,
         *names,
-        "objective",
-        "status",
-        "member",
+        *RESULT,
         *[f"p_{m}" for m in members],
         *[f"G_{m}" for m in members],
         *TAIL,

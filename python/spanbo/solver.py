@@ -75,6 +75,41 @@ class PlateSpec:
         }
 
 
+# the solver's names for the parameters it refuses -> PlateSpec's fields
+_SOLVER_NAMES = {
+    "A": "A",
+    "design_amplitude_max": "A",
+    "k": "k",
+    "design_k_max": "k",
+    "aoa": "aoa",
+    "re": "re",
+    "resolution": "resolution",
+}
+
+
+class SpecError(ValueError):
+    """A case the solver refuses. ``param`` is the PlateSpec field at fault (A, k, aoa,
+    re, resolution; None when the solver names another) and ``what`` the rest of its
+    message (``"5: must be <= 4 chords"``), so that callers can name their own key."""
+
+    def __init__(self, message: str):
+        super().__init__(message)
+        name, _, rest = message.partition(" = ")
+        self.param = _SOLVER_NAMES.get(name.strip()) if rest else None
+        self.what = rest if rest else message
+
+
+def check_spec(spec: PlateSpec) -> None:
+    """Raise :class:`SpecError` when the solver would refuse ``spec`` (a few ms: no
+    grid is built)."""
+    from ._solver import PlateSimulation
+
+    try:
+        PlateSimulation.keys(**spec.kwargs())
+    except ValueError as e:
+        raise SpecError(str(e)) from None
+
+
 class FactorCache:
     """Factorised force systems on disk, one ``<key>.npy`` per system. Writes are
     atomic (temporary file + rename), so concurrent workers may share a directory."""
