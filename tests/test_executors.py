@@ -245,3 +245,77 @@ def test_parallel_benchmark_factors_multiply_to_its_speed_up(tmp_path, monkeypat
     assert stop.value.code == 2
     assert "exists" in capsys.readouterr().err
     assert (out / "workers1.json").read_text() == before
+
+
+def _tree(root):
+    """``root`` and every process below it."""
+    out, todo = [], [root]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        todo.extend(_children(p))
+    return out
+
+
+def _listening_ports(pids):
+    """TCP ports on which one of ``pids`` listens (from /proc/net/tcp and tcp6)."""
+    inodes = set()
+    for pid in pids:
+        try:
+            for fd in os.listdir(f"/proc/{pid}/fd"):
+                link = os.readlink(f"/proc/{pid}/fd/{fd}")
+                if link.startswith("socket:["):
+                    inodes.add(link[8:-1])
+        except OSError:
+            continue
+    ports = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        with open(table) as f:
+            for line in f.readlines()[1:]:
+                cols = line.split()
+                if cols[3] == "0A" and cols[9] in inodes:  # LISTEN
+                    ports.add(int(cols[1].rsplit(":", 1)[1], 16))
+    return sorted(ports)
+
+
+def _answers_http(port):
+    import socket
+
+    try:
+        with socket.create_connection(("127.0.0.1", port), timeout=2) as s:
+            s.sendall(b"GET / HTTP/1.0\r\nHost: localhost\r\n\r\n")
+            return s.recv(5) == b"HTTP/"
+    except OSError:
+        return False
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc")
+@pytest.mark.parametrize("dashboard", ["", "127.0.0.1:0"], ids=["default", "asked"])
+def test_a_dask_local_cluster_serves_http_only_when_asked(tmp_path, dashboard):
+    pytest.importorskip("distributed")
+    command = SLOW_COSINE.replace("{delay}", "0.1").replace("{log}", "")
+    cfg = from_dict(
+        {
+            "objective": {"kind": "command", "command": command},
+            "variables": {"x1": [-1.0, 1.0], "x2": [-1.0, 1.0]},
+            "design": {"initial": 3},
+            "optimizer": {"iterations": 0},
+            "executor": {"kind": "dask", "workers": 2, "dashboard": dashboard},
+            "plots": {"enabled": False},
+        }
+    )
+    ex = make_executor(cfg)
+    try:
+        ports = _listening_ports(_tree(os.getpid()))
+        http = [p for p in ports if _answers_http(p)]
+    except BaseException:
+        ex.shutdown()
+        raise
+    assert len(ports) >= 3  # the scheduler's and the workers' own protocol
+    if dashboard:  # the probe sees an HTTP server where there is one
+        ex.shutdown()
+        assert http != [], ports
+        return
+    assert http == [], (ports, http)
+    res = Campaign(cfg, tmp_path / "run", progress=False).run(ex)  # and the cluster works
+    assert res.evaluations == 3 and res.failed == 0

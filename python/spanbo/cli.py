@@ -12,7 +12,7 @@ from pathlib import Path
 import click
 
 from . import __version__
-from .config import ConfigError
+from .config import MAX_THREADS, MAX_WORKERS, ConfigError
 
 
 class BadInput(click.ClickException):
@@ -21,7 +21,8 @@ class BadInput(click.ClickException):
     exit_code = 2
 
     def show(self, file=None) -> None:
-        click.echo(f"error: {self.format_message()}", err=True)
+        # one line, whatever the message quotes (a key or a value with a newline)
+        click.echo("error: " + " ".join(self.format_message().splitlines()), err=True)
 
 
 def _solver_error():
@@ -131,13 +132,13 @@ def _run_campaign(cfg, out, quiet: bool, as_json: bool) -> None:
 )
 @click.option(
     "--workers",
-    type=click.IntRange(min=1),
+    type=click.IntRange(min=1, max=MAX_WORKERS),
     default=None,
     help="Override executor.workers (evaluations in flight); may change on resume.",
 )
 @click.option(
     "--threads",
-    type=click.IntRange(min=0),
+    type=click.IntRange(min=0, max=MAX_THREADS),
     default=None,
     help="Override executor.threads (solver threads per evaluation, 0 = cores / workers).",
 )
@@ -261,6 +262,27 @@ def _spec_or_exit(**kw):
     return PlateSpec(**kw)
 
 
+# PlateSpec's fields -> the flags of `spanbo evaluate` that set them
+_FLAGS = {"A": "--A", "k": "--k", "aoa": "--aoa", "re": "--re", "resolution": "--resolution"}
+
+
+def _check_spec_flags(spec) -> None:
+    """A case the solver refuses, as one BadInput line naming the flag the user typed."""
+    from .solver import SpecError, check_spec
+
+    try:
+        check_spec(spec)
+    except SpecError as e:
+        flag = _FLAGS.get(e.param)
+        if flag is None:
+            raise BadInput(str(e)) from None
+        value, _, reason = e.what.partition(": ")
+        # the CLI's design box is [0, max(1, A)] x [0, max(1, k)]: only 0 bounds it
+        reason = reason.replace("in [0, design_amplitude_max]", "a number >= 0")
+        reason = reason.replace("in [0, design_k_max]", "a number >= 0")
+        raise BadInput(f"{flag}: {reason} (got {value})") from None
+
+
 def _solver_progress(quiet: bool, total_hint: int | None = None):
     """A tqdm bar over time steps on stderr (redrawn every 30 s into a log file that is
     not a terminal), or nothing."""
@@ -356,6 +378,8 @@ def evaluate(
     as_json,
 ):
     """One flow simulation of the plate: forces and power factor."""
+    if snapshot and not out:
+        raise BadInput("--snapshot: needs --out DIR (where flow.vtk is written)")
     from .solver import (
         CHECKPOINT_NAME,
         RunCheckpoint,
@@ -388,6 +412,7 @@ def evaluate(
         design_a_max=max(1.0, amplitude),
         design_k_max=max(1.0, k),
     )
+    _check_spec_flags(spec)
     bar, update = _solver_progress(quiet)
     try:
         with sigterm_as_exit():

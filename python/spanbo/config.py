@@ -151,6 +151,7 @@ class ExecutorConfig:
     workers: int = 1
     threads: int = 0  # threads per evaluation; 0 = cores // workers
     address: str = ""  # dask scheduler address; empty = start a cluster
+    dashboard: str = ""  # a LocalCluster's dashboard address; empty = no HTTP server
     retries: int = 1  # re-runs of an evaluation whose worker died
     jobqueue: str = ""  # "slurm" or "pbs": start a dask-jobqueue cluster
     queue: str = ""
@@ -171,6 +172,11 @@ class ExecutorConfig:
             "address and jobqueue need kind = 'dask'",
         )
         _check(self.kind in ("local", "dask"), f"{p}.kind", "must be 'local' or 'dask'")
+        _check(
+            not self.dashboard or (self.kind == "dask" and not self.address and not self.jobqueue),
+            f"{p}.dashboard",
+            "only for a Dask LocalCluster (kind = 'dask' without address or jobqueue)",
+        )
         _check(1 <= self.workers <= MAX_WORKERS, f"{p}.workers", f"must be in [1, {MAX_WORKERS}]")
         _check(0 <= self.threads <= MAX_THREADS, f"{p}.threads", f"must be in [0, {MAX_THREADS}]")
         _check(0 <= self.retries <= 100, f"{p}.retries", "must be in [0, 100]")

@@ -6,7 +6,9 @@
   with ``workers`` jobs of ``threads`` cores each (``queue``, ``walltime``, ``memory``,
   ``account`` passed through);
 * neither: a ``LocalCluster`` of ``workers`` single-threaded worker processes on this
-  machine, each evaluation limited to ``threads`` solver threads.
+  machine, each evaluation limited to ``threads`` solver threads. It serves no HTTP
+  (no dashboard, no worker status pages; dask_quiet.py) unless ``dashboard`` gives an
+  address for the scheduler's dashboard (``"127.0.0.1:8787"``).
 
 A worker that dies mid-evaluation makes the scheduler run the task again elsewhere, up
 to ``retries`` times (Dask's allowed-failures); after that the evaluation is recorded
@@ -39,25 +41,33 @@ def _import_distributed():
     return dask, dask.distributed
 
 
+def _installed(module: str) -> bool:
+    """Whether ``module`` can be imported, without importing it (distributed is slow to
+    import)."""
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec(module) is not None
+    except ValueError:  # already imported, without a spec
+        return True
+
+
 def _check_reachable(address: str) -> None:
     """Refuse an address no scheduler answers on within a few seconds, before Dask's own
     connection retries (30 s by default) begin."""
     import socket
-
-    from distributed.comm import parse_address
-    from distributed.comm.addressing import parse_host_port
+    from urllib.parse import urlsplit
 
     key = "executor.address"
+    url = urlsplit(address if "://" in address else "tcp://" + address)
+    if url.scheme not in ("tcp", "tls"):
+        raise ConfigError(f"{key}: {address!r}: only tcp:// and tls:// addresses are supported")
     try:
-        scheme, loc = parse_address(address)
+        host, port = url.hostname, url.port
     except ValueError as e:
-        raise ConfigError(f"{key}: {address!r} is not a Dask address ({e})") from None
-    if scheme not in ("tcp", "tls"):
-        return
-    try:
-        host, port = parse_host_port(loc)
-    except (ValueError, TypeError) as e:
-        raise ConfigError(f"{key}: {address!r} is not a host:port address ({e})") from None
+        raise ConfigError(f"{key}: {address!r} is not host:port ({e})") from None
+    if not host or port is None:
+        raise ConfigError(f"{key}: {address!r} is not host:port")
     try:
         socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
     except OSError as e:
@@ -66,34 +76,17 @@ def _check_reachable(address: str) -> None:
         ) from None
 
 
-def jobqueue_kwargs(cfg_executor, threads: int) -> dict:
-    """Keyword arguments of the dask-jobqueue cluster class for an executor config."""
-    e = cfg_executor
-    kw = {"cores": threads, "processes": 1, "memory": e.memory or "4GB"}
-    if e.queue:
-        kw["queue"] = e.queue
-    if e.walltime:
-        kw["walltime"] = e.walltime
-    if e.account:
-        kw["account"] = e.account
-    kw["job_script_prologue"] = [
-        f"export OMP_NUM_THREADS={threads}",
-        f"export RAYON_NUM_THREADS={threads}",
-        f"export SPANBO_THREADS={threads}",
-    ]
-    return kw
-
-
 def check_available(cfg_executor) -> None:
     """ConfigError unless this executor config can start: dask.distributed (and
     dask-jobqueue for ``jobqueue``) installed, a scheduler answering at ``address``."""
     e = cfg_executor
-    _import_distributed()
-    if e.jobqueue:
-        try:
-            import dask_jobqueue  # noqa: F401
-        except ImportError:
-            raise ConfigError(f"executor.jobqueue: needs dask-jobqueue: {INSTALL_HINT}") from None
+    for module in ("dask", "distributed"):
+        if not _installed(module):
+            raise ConfigError(
+                f"executor.kind: 'dask' needs {module}, which is not installed: {INSTALL_HINT}"
+            )
+    if e.jobqueue and not _installed("dask_jobqueue"):
+        raise ConfigError(f"executor.jobqueue: needs dask-jobqueue: {INSTALL_HINT}")
     if e.address:
         _check_reachable(e.address)
 
@@ -137,13 +130,19 @@ class DaskExecutor:
                     "SPANBO_THREADS",
                 )
             }
-            self.cluster = LocalCluster(
-                n_workers=e.workers,
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=None,
-                env=env,
-            )
+            if e.dashboard:
+                self.cluster = LocalCluster(
+                    n_workers=e.workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    host="127.0.0.1",
+                    dashboard_address=e.dashboard,
+                    env=env,
+                )
+            else:
+                from .dask_quiet import quiet_local_cluster
+
+                self.cluster = quiet_local_cluster(e.workers, env)
             self.client = Client(self.cluster)
         self.client.register_worker_callbacks(functools.partial(_limit_threads, self.threads))
 

@@ -1,0 +1,215 @@
+"""Bad input of every kind is answered with one line on stderr and exit code 2, before
+anything runs; an existing run directory is left byte for byte as it was."""
+
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from spanbo.cli import main
+
+PY = sys.executable
+RUN = (
+    "seed = 3\n[design]\ninitial = 5\n[optimizer]\niterations = 1\nraw_samples = 64\n"
+    "restarts = 1\n[plots]\nenabled = false\n"
+)
+CMD = "[objective]\nkind = 'command'\n"
+ONE_VAR = "\n[variables]\nx = [0.0, 1.0]\n"
+
+MALFORMED = [
+    "[optimizer\n",
+    b"seed = 1\n# caf\xe9\n",
+    b"\xff\xfe[optimizer]\n",
+    "seed = -1\n",
+    "seed = 1.5\n",
+    "seed = 'one'\n",
+    "bogus = 1\n",
+    "optimizer = 3\n",
+    "[[optimizer]]\niterations = 1\n",
+    "[optimizer.sub]\nx = 1\n",
+    "[optimizer]\n" + "a" * 100_000 + " = 1\n",
+    "[optimizer]\n\"new\\nline\" = 1\n",
+    "[optimizer]\niterations = -1\n",
+    "[optimizer]\niterations = 1e9\n",
+    "[optimizer]\niterations = 100000000\n",
+    "[optimizer]\neta = inf\n",
+    "[optimizer]\neta = nan\n",
+    "[optimizer]\neta = 0\n",
+    "[optimizer]\nnoise = inf\n",
+    "[optimizer]\nnoise = 1e300\n",
+    "[optimizer]\nnoise = -1\n",
+    "[optimizer]\nmemory = 2\n",
+    "[optimizer]\ntarget = nan\n",
+    "[optimizer]\nraw_samples = 1000\n",
+    "[optimizer]\nraw_samples = 1073741824\n",
+    "[optimizer]\nstarts = 0\n",
+    "[optimizer]\nkernel = 'rbf'\n",
+    "[optimizer]\nard = 1\n",
+    "[optimizer]\nduplicate_tol = 0.5\n",
+    "[optimizer]\nfantasy = 'hope'\n",
+    "[optimizer]\nmax_wall_s = -1\n",
+    "[design]\ninitial = 1\n",
+    "[design]\ninitial = 100000\n",
+    "[design]\ncriterion = 'random'\n",
+    "[executor]\nworkers = 10000\n",
+    "[executor]\nworkers = 0\n",
+    "[executor]\nthreads = -1\n",
+    "[executor]\nkind = 'slurm'\n",
+    "[executor]\naddress = 'tcp://127.0.0.1:1'\n",
+    "[executor]\nkind = 'dask'\naddress = 'tcp://127.0.0.1:1'\n",
+    "[executor]\nkind = 'dask'\naddress = 'nonsense://somewhere'\n",
+    "[executor]\njobqueue = 'sge'\n",
+    "[plots]\nresolution = 100000\n",
+    "[plots]\nresolution = 2\n",
+    "[plots]\ncontrast_grids = [1]\n",
+    "[plots]\ncontrast_grids = [100000]\n",
+    "[plots]\nsnapshots = [-1]\n",
+    "[plots]\nsnapshots = 3\n",
+    "[plots]\nenabled = 'yes'\n",
+    "[variables]\nx1 = [1.0, -1.0]\nx2 = [-1.0, 1.0]\n",
+    "[variables]\nx1 = [0.0, 0.0]\nx2 = [-1.0, 1.0]\n",
+    "[variables]\nx1 = [-1e308, 1e308]\nx2 = [-1.0, 1.0]\n",
+    "[variables]\nx1 = [-inf, 1.0]\nx2 = [-1.0, 1.0]\n",
+    "[variables]\nx1 = [nan, 1.0]\nx2 = [-1.0, 1.0]\n",
+    "[variables]\nx1 = ['a', 1.0]\nx2 = [-1.0, 1.0]\n",
+    "[variables]\nx1 = [0.0]\nx2 = [-1.0, 1.0]\n",
+    "[variables]\nx1 = 3\nx2 = [-1.0, 1.0]\n",
+    "[variables]\ny = [0.0, 1.0]\n",
+    "variables = []\n",
+    CMD + "command = 'echo {id}'\n[variables]\nid = [0.0, 1.0]\n",
+    CMD + "command = 'echo {objective}'\n[variables]\nobjective = [0.0, 1.0]\n",
+    CMD + "command = 'echo {status}'\n[variables]\nstatus = [0.0, 1.0]\n",
+    CMD + "command = 'echo {p_x}'\n[variables]\np_x = [0.0, 1.0]\n",
+    CMD + "command = 'echo {x'" + ONE_VAR,
+    CMD + "command = 'echo }'" + ONE_VAR,
+    CMD + "command = 'echo {y}'" + ONE_VAR,
+    CMD + "command = 'echo {x:.3f}'" + ONE_VAR,
+    CMD + "command = 'echo {}'" + ONE_VAR,
+    CMD + "command = ''" + ONE_VAR,
+    CMD + "command = '   '" + ONE_VAR,
+    CMD + "command = '/nonexistent/program {x}'" + ONE_VAR,
+    CMD + "command = 'no-such-program-anywhere {x}'" + ONE_VAR,
+    CMD + "command = 'echo \"unbalanced {x}'" + ONE_VAR,
+    CMD + "command = 'echo {x}'\nworkdir = '/nonexistent/dir'" + ONE_VAR,
+    CMD + "command = 'echo {x} " + "y" * 200_000 + "'" + ONE_VAR,
+    CMD + "command = 'echo {x}'\ntimeout = inf" + ONE_VAR,
+    CMD + "command = 'echo {x}'\ntimeout = -1" + ONE_VAR,
+    CMD + "command = 'echo {x}'\nsense = 'up'" + ONE_VAR,
+    CMD + "command = 'echo {x}'\nshell = 'true'" + ONE_VAR,
+    CMD + "command = 'echo {x}'\nkey = 3" + ONE_VAR,
+    "[objective]\nkind = 3\n",
+    "[objective]\nkind = 'rosenbrock'\n",
+    "[objective]\nkind = 'plate'\naoa = 60.0\n",
+    "[objective]\nkind = 'plate'\nre = 10000.0\n",
+    "[objective]\nkind = 'plate'\nre = inf\n",
+    "[objective]\nkind = 'plate'\nre = 0.0\n",
+    "[objective]\nkind = 'plate'\nresolution = 'ultra'\n",
+    "[objective]\nkind = 'plate'\nperiods = -1\n",
+    "[objective]\nkind = 'plate'\n[variables]\nA = [-1.0, 1.0]\nk = [0.0, 1.0]\n",
+    "[objective]\nkind = 'plate'\n[variables]\nA = [0.0, 5.0]\nk = [0.0, 1.0]\n",
+    "[objective]\nkind = 'plate'\n[variables]\nA = [0.0, 1.0]\nk = [0.0, 50.0]\n",
+]
+
+
+def cli(*args):
+    return CliRunner().invoke(main, [str(a) for a in args])
+
+
+def files(d: Path) -> dict:
+    return {str(p.relative_to(d)): p.read_bytes() for p in sorted(d.rglob("*")) if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def run_dir(tmp_path_factory):
+    base = tmp_path_factory.mktemp("existing")
+    (base / "c.toml").write_text(RUN)
+    r = cli("optimize", base / "c.toml", "--out", base / "run", "--quiet")
+    assert r.exit_code == 0, r.output
+    return base / "run"
+
+
+def one_line_exit_2(r) -> str:
+    assert r.exit_code == 2, (r.exit_code, r.stderr[-300:], r.exception)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr[:500]
+    assert "Traceback" not in r.stderr and len(lines[0]) < 800
+    return lines[0]
+
+
+@pytest.mark.parametrize("text", MALFORMED, ids=range(len(MALFORMED)))
+def test_a_malformed_config_is_refused_in_one_line_and_the_run_is_untouched(
+    run_dir, tmp_path, text
+):
+    cfg = tmp_path / "bad.toml"
+    if isinstance(text, bytes):
+        cfg.write_bytes(text)
+    else:
+        cfg.write_text(text, encoding="utf-8")
+    before = files(run_dir)
+    line = one_line_exit_2(cli("optimize", cfg, "--out", run_dir, "--quiet"))
+    assert "another configuration" not in line  # refused for what it is
+    assert files(run_dir) == before
+    one_line_exit_2(cli("optimize", cfg, "--out", tmp_path / "new", "--quiet"))
+    assert not (tmp_path / "new").exists()
+
+
+def test_at_least_fifty_kinds():
+    assert len(MALFORMED) >= 50 and len(set(MALFORMED)) == len(MALFORMED)
+
+
+def test_a_dask_config_without_the_cluster_extra_says_what_to_install(
+    run_dir, tmp_path, monkeypatch
+):
+    for mod in ("dask", "dask.distributed", "distributed"):
+        monkeypatch.setitem(sys.modules, mod, None)  # import fails as when not installed
+    cfg = tmp_path / "dask.toml"
+    cfg.write_text(RUN + "[executor]\nkind = 'dask'\nworkers = 2\n")
+    before = files(run_dir)
+    line = one_line_exit_2(cli("optimize", cfg, "--out", run_dir, "--quiet"))
+    assert line.startswith("error: executor.kind:") and "pip install 'spanbo[cluster]'" in line
+    assert files(run_dir) == before
+
+
+def test_an_initial_design_that_wholly_fails_is_one_line_with_the_first_reason(tmp_path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(
+        CMD + f"command = '''{PY} -S -c \"import sys; sys.exit('no licence for {{x}}')\"'''\n"
+        "[variables]\nx = [0.0, 1.0]\n[design]\ninitial = 3\n[plots]\nenabled = false\n"
+    )
+    line = one_line_exit_2(cli("optimize", cfg, "--out", tmp_path / "run", "--quiet"))
+    assert "all 3 evaluations of the initial design failed" in line
+    assert "exit code 1" in line and "no licence for" in line
+    assert len((tmp_path / "run" / "history.csv").read_text().splitlines()) == 4
+
+
+def test_an_unwritable_out_is_one_line(tmp_path):
+    (tmp_path / "c.toml").write_text(RUN)
+    (tmp_path / "file").write_text("")
+    line = one_line_exit_2(cli("optimize", tmp_path / "c.toml", "--out", tmp_path / "file" / "r"))
+    assert "--out" in line
+
+
+def test_evaluate_snapshot_without_out_is_refused_at_once():
+    t0 = time.time()
+    line = one_line_exit_2(cli("evaluate", "--A", "1", "--k", "0.49", "--snapshot"))
+    assert time.time() - t0 < 1.0
+    assert line.startswith("error: --snapshot:") and "--out" in line
+
+
+@pytest.mark.parametrize(
+    "args, flag",
+    [
+        (["--A", "5", "--k", "0.5"], "--A"),
+        (["--A", "-1", "--k", "0.5"], "--A"),
+        (["--A", "1", "--k", "5"], "--k"),
+        (["--A", "1", "--k", "0.5", "--aoa", "60"], "--aoa"),
+        (["--A", "1", "--k", "0.5", "--re", "1e4"], "--re"),
+    ],
+)
+def test_evaluate_names_the_flag_the_user_typed(args, flag):
+    t0 = time.time()
+    line = one_line_exit_2(cli("evaluate", *args))
+    assert line.startswith(f"error: {flag}:"), line
+    assert "design_" not in line and time.time() - t0 < 2.0
