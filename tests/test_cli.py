@@ -68,6 +68,8 @@ def test_optimize_writes_history_config_and_figures(tmp_path):
     assert len(lines) == 35 and "best=" in lines[-1]
     rows = _rows(out)
     assert len(rows) == 35 and [r["id"] for r in rows] == [str(i) for i in range(35)]
+    # one numbering: the terminal line leads with the id that history.csv and report use
+    assert [ln.split()[0] for ln in lines] == [f"#{r['id']}" for r in rows]
     assert {r["phase"] for r in rows[:20]} == {"initial"}
     assert all(r["member"] for r in rows[20:])
     assert abs(sum(float(rows[25][c]) for c in rows[25] if c.startswith("p_")) - 1) < 1e-12
