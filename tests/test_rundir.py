@@ -107,7 +107,7 @@ def test_two_drivers_started_together_the_second_is_refused(tmp_path):
     cfg.write_text(SLOW)
     out = tmp_path / "run"
     a, b = driver(cfg, out), driver(cfg, out)
-    (ao, ae), (bo, be) = a.communicate(timeout=120), b.communicate(timeout=120)
+    (_, ae), (_, be) = a.communicate(timeout=120), b.communicate(timeout=120)
     codes = sorted([a.returncode, b.returncode])
     assert codes == [0, 2], (ae, be)
     winner, loser, err = (a, b, be) if a.returncode == 0 else (b, a, ae)
@@ -145,9 +145,7 @@ def test_a_resubmitted_driver_takes_the_lock_of_a_killed_one_and_resumes(tmp_pat
 # -- damaged files ---------------------------------------------------------------------
 def _drop_lines(d, *numbers):  # 1-based line numbers, the header is line 1
     lines = (d / "history.csv").read_bytes().splitlines(keepends=True)
-    (d / "history.csv").write_bytes(
-        b"".join(x for i, x in enumerate(lines, 1) if i not in numbers)
-    )
+    (d / "history.csv").write_bytes(b"".join(x for i, x in enumerate(lines, 1) if i not in numbers))
 
 
 @pytest.mark.parametrize(
@@ -211,7 +209,7 @@ def _binary(d):
         (lambda d: (d / "history.csv").write_text("a,b\n1,2,3\n"), "history.csv", "line 2"),
         (lambda d: (d / "state.json").write_text("{}"), "state.json", "damaged"),
         (lambda d: (d / "state.json").write_text("[1, 2]"), "state.json", "holds a list"),
-        (lambda d: (d / "state.json").write_text("{\"vers"), "state.json", "damaged"),
+        (lambda d: (d / "state.json").write_text('{"vers'), "state.json", "damaged"),
         (lambda d: (d / "run.json").write_text("[]"), "run.json", "holds a list"),
     ],
     ids=[
@@ -248,7 +246,7 @@ def test_stale_temporary_files_are_removed_on_start(finished, tmp_path):
     d = copy(finished, tmp_path)
     stale = [d / ".state.json.999999.tmp", d / ".history.csv.4242.tmp"]
     for f in stale:
-        f.write_text("{\"half")
+        f.write_text('{"half')
     p = spanbo("optimize", finished / "c.toml", "--out", d, "--quiet")
     assert p.returncode == 0, p.stderr
     assert not any(f.exists() for f in stale)

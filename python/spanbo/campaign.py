@@ -168,8 +168,7 @@ class RunDir:
         diff = incompatibilities(old["config"], cfg.to_dict())
         if diff:
             raise ConfigError(
-                f"--out: {p} holds a run with another configuration; "
-                "changed: " + "; ".join(diff)
+                f"--out: {p} holds a run with another configuration; changed: " + "; ".join(diff)
             )
         return state
 
@@ -203,8 +202,16 @@ def read_json(path: Path, kind: type):
     return value
 
 
-STATE_KEYS = ("initial", "issued_initial", "iteration", "next_id", "observations",
-              "pending", "done", "hedge")
+STATE_KEYS = (
+    "initial",
+    "issued_initial",
+    "iteration",
+    "next_id",
+    "observations",
+    "pending",
+    "done",
+    "hedge",
+)
 
 
 def read_state(path: Path) -> dict:
@@ -249,8 +256,7 @@ def reconcile(rd: RunDir, cols: list[str], state: dict, repair: bool) -> list[di
     extra = sorted(set(by_id) - set(obs) - pending - ahead)
     if extra:
         raise HistoryDamaged(
-            f"{path}: {_list(extra)} not in {rd.state.name}; "
-            "the two files are of different runs"
+            f"{path}: {_list(extra)} not in {rd.state.name}; the two files are of different runs"
         )
     for i, o in obs.items():
         r = by_id.get(i)
@@ -294,11 +300,11 @@ def reconcile(rd: RunDir, cols: list[str], state: dict, repair: bool) -> list[di
 
 
 def _list(ids: list[int]) -> str:
-    """"evaluation 3" or "evaluations 3, 7, ..." (at most ten named)."""
+    """ "evaluation 3" or "evaluations 3, 7, ..." (at most ten named)."""
     more = f" and {len(ids) - 10} more" if len(ids) > 10 else ""
-    return ("evaluation " if len(ids) == 1 else "evaluations ") + ", ".join(
-        map(str, ids[:10])
-    ) + more
+    return (
+        ("evaluation " if len(ids) == 1 else "evaluations ") + ", ".join(map(str, ids[:10])) + more
+    )
 
 
 def _rebuilt_row(p: dict, o: dict, names, members, cols) -> dict:

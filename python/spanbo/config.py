@@ -397,7 +397,9 @@ def _check_template(command: str, variables) -> None:
         try:
             command.format(**{n: repr(float(b[i - 1])) for n, *b in variables})
         except (ValueError, KeyError, IndexError, AttributeError, TypeError) as e:
-            raise ConfigError(f"{key}: cannot fill in the template ({type(e).__name__}: {e})") from None
+            raise ConfigError(
+                f"{key}: cannot fill in the template ({type(e).__name__}: {e})"
+            ) from None
 
 
 def _check_program(obj: ObjectiveConfig, variables) -> None:

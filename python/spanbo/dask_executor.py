@@ -91,6 +91,24 @@ def check_available(cfg_executor) -> None:
         _check_reachable(e.address)
 
 
+def jobqueue_kwargs(cfg_executor, threads: int) -> dict:
+    """Keyword arguments of the dask-jobqueue cluster class for an executor config."""
+    e = cfg_executor
+    kw = {"cores": threads, "processes": 1, "memory": e.memory or "4GB"}
+    if e.queue:
+        kw["queue"] = e.queue
+    if e.walltime:
+        kw["walltime"] = e.walltime
+    if e.account:
+        kw["account"] = e.account
+    kw["job_script_prologue"] = [
+        f"export OMP_NUM_THREADS={threads}",
+        f"export RAYON_NUM_THREADS={threads}",
+        f"export SPANBO_THREADS={threads}",
+    ]
+    return kw
+
+
 class DaskExecutor:
     def __init__(self, cfg_executor):
         dask, distributed = _import_distributed()
@@ -114,7 +132,9 @@ class DaskExecutor:
             try:
                 import dask_jobqueue
             except ImportError:
-                raise ConfigError(f"executor.jobqueue: needs dask-jobqueue: {INSTALL_HINT}") from None
+                raise ConfigError(
+                    f"executor.jobqueue: needs dask-jobqueue: {INSTALL_HINT}"
+                ) from None
             cls = {"slurm": dask_jobqueue.SLURMCluster, "pbs": dask_jobqueue.PBSCluster}[e.jobqueue]
             self.cluster = cls(**jobqueue_kwargs(e, self.threads))
             self.cluster.scale(jobs=e.workers)
