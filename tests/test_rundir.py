@@ -19,13 +19,22 @@ FAST = (
     "seed = 3\n[design]\ninitial = 6\n[optimizer]\niterations = 3\nraw_samples = 64\n"
     "restarts = 1\n[plots]\nenabled = false\n"
 )
-SLOW = (
-    "seed = 3\n[objective]\nkind = 'command'\nshell = true\n"
-    f"command = 'sleep 0.25; {sys.executable} -S -c \"print({{x1}} - {{x2}} ** 2)\"'\n"
-    "[variables]\nx1 = [-1.0, 1.0]\nx2 = [-1.0, 1.0]\n"
-    "[design]\ninitial = 6\n[optimizer]\niterations = 2\nraw_samples = 64\nrestarts = 1\n"
-    "[plots]\nenabled = false\n"
-)
+
+
+def gated(tmp_path) -> tuple[Path, Path]:
+    """A config whose every evaluation waits until the file ``go`` exists, so that a
+    test decides when a driver may go on however slowly processes start; and ``go``."""
+    go = tmp_path / "go"
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(
+        "seed = 3\n[objective]\nkind = 'command'\nshell = true\n"
+        f"command = 'while [ ! -e {go} ]; do sleep 0.02; done; "
+        f'{sys.executable} -S -c "print({{x1}} - {{x2}} ** 2)"\'\n'
+        "[variables]\nx1 = [-1.0, 1.0]\nx2 = [-1.0, 1.0]\n"
+        "[design]\ninitial = 4\n[optimizer]\niterations = 1\nraw_samples = 64\nrestarts = 1\n"
+        "[plots]\nenabled = false\n"
+    )
+    return cfg, go
 
 
 def driver(cfg, out, **kw):
@@ -103,43 +112,48 @@ def copy(finished, tmp_path) -> Path:
 # -- the lock --------------------------------------------------------------------------
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="flock")
 def test_two_drivers_started_together_the_second_is_refused(tmp_path):
-    cfg = tmp_path / "c.toml"
-    cfg.write_text(SLOW)
+    cfg, go = gated(tmp_path)
     out = tmp_path / "run"
     a, b = driver(cfg, out), driver(cfg, out)
+    deadline = time.time() + 120
+    while time.time() < deadline and a.poll() is None and b.poll() is None:
+        time.sleep(0.05)
+    go.touch()  # one driver was refused; the other may now evaluate
     (_, ae), (_, be) = a.communicate(timeout=120), b.communicate(timeout=120)
     codes = sorted([a.returncode, b.returncode])
     assert codes == [0, 2], (ae, be)
-    winner, loser, err = (a, b, be) if a.returncode == 0 else (b, a, ae)
+    winner, err = (a, be) if a.returncode == 0 else (b, ae)
     lines = err.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in err
     assert lines[0].startswith("error: --out:") and f"process {winner.pid}" in lines[0]
     ids = [int(r["id"]) for r in rows(out)]
-    assert ids == list(range(8))  # every evaluation once
+    assert ids == list(range(5))  # every evaluation once
     assert agree(out)
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="flock")
 def test_a_resubmitted_driver_takes_the_lock_of_a_killed_one_and_resumes(tmp_path):
-    cfg = tmp_path / "c.toml"
-    cfg.write_text(SLOW)
+    cfg, go = gated(tmp_path)
     out = tmp_path / "run"
+    go.touch()
     first = driver(cfg, out)
-    deadline = time.time() + 60
+    deadline = time.time() + 120
     while time.time() < deadline and len(rows(out) if (out / "history.csv").exists() else []) < 2:
-        time.sleep(0.05)
+        time.sleep(0.02)
+    go.unlink()  # the first driver's next evaluations wait
     # while it runs, a second driver is refused and the history is left as it is
     before = (out / "history.csv").read_bytes()
     refused = spanbo_process("optimize", cfg, "--out", out, "--quiet")
     assert refused.returncode == 2 and f"in use by process {first.pid}" in refused.stderr
-    assert (out / "history.csv").read_bytes()[: len(before)] == before
+    # (the first driver may have finished the evaluation that passed the gate)
+    assert (out / "history.csv").read_bytes().startswith(before)
     first.send_signal(signal.SIGKILL)
     first.wait()
-    done_before = len(rows(out))
-    assert done_before < 8
+    assert len(rows(out)) < 5
+    go.touch()
     again = spanbo("optimize", cfg, "--out", out, "--quiet")
     assert again.returncode == 0, again.stderr
-    assert [int(r["id"]) for r in rows(out)] == list(range(8)) and agree(out)
+    assert [int(r["id"]) for r in rows(out)] == list(range(5)) and agree(out)
 
 
 # -- damaged files ---------------------------------------------------------------------

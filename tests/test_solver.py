@@ -109,8 +109,8 @@ def test_evaluate_cli_json_outputs_and_snapshot(tmp_path):
 @pytest.mark.parametrize(
     "args,needle",
     [
-        (("--A", -1, "--k", 0.5), "A = -1"),
-        (("--A", 0.5, "--k", 0.5, "--re", 0), "re = 0"),
+        (("--A", -1, "--k", 0.5), "--A: must be a number >= 0 (got -1)"),
+        (("--A", 0.5, "--k", 0.5, "--re", 0), "--re: must be in (0, 5000] (got 0)"),
         (("--A", 0.5, "--k", 0.5, "--resolution", "huge"), "resolution"),
     ],
 )
