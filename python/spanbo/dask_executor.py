@@ -6,7 +6,9 @@
   with ``workers`` jobs of ``threads`` cores each (``queue``, ``walltime``, ``memory``,
   ``account`` passed through);
 * neither: a ``LocalCluster`` of ``workers`` single-threaded worker processes on this
-  machine, each evaluation limited to ``threads`` solver threads.
+  machine, each evaluation limited to ``threads`` solver threads. It serves no HTTP
+  (no dashboard, no worker status pages; dask_quiet.py) unless ``dashboard`` gives an
+  address for the scheduler's dashboard (``"127.0.0.1:8787"``).
 
 A worker that dies mid-evaluation makes the scheduler run the task again elsewhere, up
 to ``retries`` times (Dask's allowed-failures); after that the evaluation is recorded
@@ -34,6 +36,7 @@ import sys
 import time
 from pathlib import Path
 
+from .config import ConfigError
 from .executors import _limit_threads, _run, threads_per_worker
 from .objectives.base import Evaluation
 
@@ -42,6 +45,73 @@ from .objectives.base import Evaluation
 DEATH_TIMEOUT_S = 300
 # seconds between checks that the cluster still has its jobs
 CHECK_S = 10.0
+CONNECT_TIMEOUT_S = 5.0  # to reach an existing scheduler at ``address``
+
+INSTALL_HINT = "pip install 'spanbo[cluster]'"
+
+
+def _import_distributed():
+    """dask and dask.distributed, or a one-line ConfigError saying what to install."""
+    try:
+        import dask
+        import dask.distributed
+    except ImportError as e:
+        raise ConfigError(
+            f"executor.kind: 'dask' needs dask.distributed ({e.name or e} is not "
+            f"installed): {INSTALL_HINT}"
+        ) from None
+    return dask, dask.distributed
+
+
+def _installed(module: str) -> bool:
+    """Whether ``module`` can be imported, without importing it (distributed is slow to
+    import)."""
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec(module) is not None
+    except ValueError:  # already imported, without a spec
+        return True
+
+
+def _check_reachable(address: str) -> None:
+    """Refuse an address no scheduler answers on within a few seconds, before Dask's own
+    connection retries (30 s by default) begin."""
+    import socket
+    from urllib.parse import urlsplit
+
+    key = "executor.address"
+    url = urlsplit(address if "://" in address else "tcp://" + address)
+    if url.scheme not in ("tcp", "tls"):
+        raise ConfigError(f"{key}: {address!r}: only tcp:// and tls:// addresses are supported")
+    try:
+        host, port = url.hostname, url.port
+    except ValueError as e:
+        raise ConfigError(f"{key}: {address!r} is not host:port ({e})") from None
+    if not host or port is None:
+        raise ConfigError(f"{key}: {address!r} is not host:port")
+    try:
+        socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S).close()
+    except OSError as e:
+        raise ConfigError(
+            f"{key}: no Dask scheduler answers at {address!r} ({e.strerror or e})"
+        ) from None
+
+
+def check_available(cfg_executor) -> None:
+    """ConfigError unless this executor config can start: dask.distributed (and
+    dask-jobqueue for ``jobqueue``) installed, a scheduler answering at ``address``."""
+    e = cfg_executor
+    for module in ("dask", "distributed"):
+        if not _installed(module):
+            raise ConfigError(
+                f"executor.kind: 'dask' needs {module}, which is not installed: {INSTALL_HINT}"
+            )
+    if e.jobqueue and not _installed("dask_jobqueue"):
+        raise ConfigError(f"executor.jobqueue: needs dask-jobqueue: {INSTALL_HINT}")
+    if e.address:
+        _check_reachable(e.address)
+
 
 
 def job_name(out: str | Path | None) -> str:
@@ -94,8 +164,6 @@ def cancel_leftover_jobs(name: str) -> list[str]:
         if ids:
             subprocess.run(["scancel", *ids], capture_output=True, check=True, timeout=60)
     except (OSError, subprocess.SubprocessError) as e:
-        from .config import ConfigError
-
         raise ConfigError(f"executor.jobqueue: cannot query the SLURM queue ({e})") from None
     return ids
 
@@ -131,8 +199,8 @@ def _run_in_job(objective, x: dict, threads: int) -> Evaluation:
 
 class DaskExecutor:
     def __init__(self, cfg_executor, out: str | Path | None = None):
-        import dask
-        from dask.distributed import Client, LocalCluster
+        dask, distributed = _import_distributed()
+        Client, LocalCluster = distributed.Client, distributed.LocalCluster
 
         e = cfg_executor
         self.capacity = e.workers
@@ -142,15 +210,20 @@ class DaskExecutor:
         self._checked = time.monotonic()
         dask.config.set({"distributed.scheduler.allowed-failures": e.retries})
         if e.address:
-            self.client = Client(e.address)
+            _check_reachable(e.address)
+            try:
+                self.client = Client(e.address, timeout=CONNECT_TIMEOUT_S)
+            except OSError as err:
+                raise ConfigError(
+                    f"executor.address: cannot connect to the Dask scheduler at "
+                    f"{e.address!r} ({err})"
+                ) from None
         elif e.jobqueue:
             try:
                 import dask_jobqueue
             except ImportError:
-                from .config import ConfigError
-
                 raise ConfigError(
-                    "executor.jobqueue: needs dask-jobqueue (pip install 'spanbo[cluster]')"
+                    f"executor.jobqueue: needs dask-jobqueue: {INSTALL_HINT}"
                 ) from None
             cls = {"slurm": dask_jobqueue.SLURMCluster, "pbs": dask_jobqueue.PBSCluster}[e.jobqueue]
             kw = jobqueue_kwargs(e, self.threads, out)
@@ -170,8 +243,6 @@ class DaskExecutor:
                 problem = test_job_script(self.cluster.job_script())
                 if problem:
                     self.cluster.close()
-                    from .config import ConfigError
-
                     raise ConfigError(f"executor: SLURM refuses the job: {problem}")
             self.cluster.scale(jobs=self.jobs)
             self.client = Client(self.cluster)
@@ -186,13 +257,19 @@ class DaskExecutor:
                     "SPANBO_THREADS",
                 )
             }
-            self.cluster = LocalCluster(
-                n_workers=e.workers,
-                threads_per_worker=1,
-                processes=True,
-                dashboard_address=None,
-                env=env,
-            )
+            if e.dashboard:
+                self.cluster = LocalCluster(
+                    n_workers=e.workers,
+                    threads_per_worker=1,
+                    processes=True,
+                    host="127.0.0.1",
+                    dashboard_address=e.dashboard,
+                    env=env,
+                )
+            else:
+                from .dask_quiet import quiet_local_cluster
+
+                self.cluster = quiet_local_cluster(e.workers, env)
             self.client = Client(self.cluster)
         self.client.register_worker_callbacks(functools.partial(_limit_threads, self.threads))
 
