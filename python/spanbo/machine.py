@@ -56,7 +56,20 @@ def numpy_dgemm_rate(n: int = 1536, threads: int | None = None) -> float:
 
 def limits() -> dict:
     """``cpu``, ``threads``, ``simd``, ``dgemm_flops`` (the larger of ``faer_dgemm_flops``
-    and ``numpy_dgemm_flops``) and ``copy_bytes_per_s``, measured now."""
+    and ``numpy_dgemm_flops``) and ``copy_bytes_per_s``, measured now in a child process
+    (so that the probes' arrays do not count in the caller's peak memory)."""
+    import json
+    import subprocess
+    import sys
+
+    out = subprocess.run(
+        [sys.executable, "-m", "spanbo.machine"], capture_output=True, text=True, check=True
+    ).stdout
+    return json.loads(out.strip().splitlines()[-1])
+
+
+def measure() -> dict:
+    """What :func:`limits` returns, measured in this process."""
     from ._solver import machine_probe
 
     p = machine_probe()
@@ -79,3 +92,9 @@ def describe(m: dict) -> str:
         f"{m['dgemm_flops'] / 1e9:.1f} GFLOP/s (faer {m['faer_dgemm_flops'] / 1e9:.1f}, "
         f"numpy {m['numpy_dgemm_flops'] / 1e9:.1f}), copy {m['copy_bytes_per_s'] / 1e9:.1f} GB/s"
     )
+
+
+if __name__ == "__main__":
+    import json
+
+    print(json.dumps(measure()))
