@@ -14,6 +14,9 @@ from pathlib import Path
 from typing import Any, get_args, get_origin, get_type_hints
 
 
+MF_KINDS = ("forrester-mf", "branin-mf", "hartmann3-mf")
+
+
 class ConfigError(ValueError):
     """A bad configuration value; ``str()`` is one line naming the key."""
 
@@ -25,7 +28,9 @@ def _check(cond: bool, key: str, msg: str) -> None:
 
 @dataclass(frozen=True)
 class ObjectiveConfig:
-    """``kind``: cosine, branin, hartmann3, hartmann6, command or plate."""
+    """``kind``: cosine, branin, hartmann3, hartmann6, command or plate; or one of the
+    multi-fidelity problems forrester-mf, branin-mf, hartmann3-mf, whose top level
+    alone is then the objective."""
 
     kind: str = "cosine"
     # command objective
@@ -43,7 +48,7 @@ class ObjectiveConfig:
     cache_dir: str = ""
 
     def validate(self, p: str) -> None:
-        kinds = ("cosine", "branin", "hartmann3", "hartmann6", "command", "plate")
+        kinds = ("cosine", "branin", "hartmann3", "hartmann6", "command", "plate", *MF_KINDS)
         _check(
             self.kind in kinds,
             f"{p}.kind",
@@ -307,7 +312,7 @@ def from_dict(raw: dict[str, Any]) -> Config:
     else:
         kw["variables"] = default_variables(obj)
     _check(len(kw["variables"]) >= 1, "variables", "at least one design variable is required")
-    if obj.kind in ("cosine", "branin", "hartmann3", "hartmann6", "plate"):
+    if obj.kind in ("cosine", "branin", "hartmann3", "hartmann6", "plate", *MF_KINDS):
         want = tuple(n for n, _, _ in default_variables(obj))
         got = tuple(n for n, _, _ in kw["variables"])
         _check(

@@ -101,4 +101,105 @@ class Hartmann6(_Analytic):
         return _hartmann(x, _H6_A, _H6_P)
 
 
-ANALYTIC = {"cosine": Cosine, "branin": Branin, "hartmann3": Hartmann3, "hartmann6": Hartmann6}
+class _MultiFidelity(_Analytic):
+    """An analytic problem with levels of fidelity, cheapest first: ``f_level(level,
+    x)`` for level 0 .. L - 1 (-1: the top one), ``costs`` per evaluation in units of
+    a top-level evaluation. Called like any objective, it evaluates the top level, so
+    the single-fidelity optimiser runs on it unchanged."""
+
+    levels: tuple[str, ...] = ()
+    costs: tuple[float, ...] = ()
+
+    @classmethod
+    def f_level(cls, level: int, x: np.ndarray) -> np.ndarray:  # pragma: no cover
+        raise NotImplementedError
+
+    @classmethod
+    def f(cls, x):
+        return cls.f_level(-1, x)
+
+    def evaluate(self, x, level: int) -> Evaluation:
+        """One evaluation of ``x`` (a dict of the named variables) at ``level``."""
+        return Evaluation(float(self.f_level(level, np.array([x[n] for n in self.names]))[0]))
+
+
+def _forrester(x):
+    return (6 * x - 2) ** 2 * np.sin(12 * x - 4)
+
+
+class ForresterMF(_MultiFidelity):
+    """Forrester, Sobester and Keane (2007), negated to a maximum on [0, 1]:
+    f = -(6x - 2)^2 sin(12x - 4), maximum 6.02074 at x = 0.75725; the cheap level is
+    -(0.5 f_F + 10 (x - 0.5) - 5) with f_F the unnegated function. The paper gives no
+    cost ratio; spanbo's is 1 : 10."""
+
+    names = ("x",)
+    default_bounds = ((0.0, 1.0),)
+    optimum = 6.02074005576708
+    levels = ("low", "high")
+    costs = (0.1, 1.0)
+
+    @classmethod
+    def f_level(cls, level, x):
+        x = np.atleast_2d(x)[:, 0]
+        f = _forrester(x)
+        if level in (0, -2):
+            return -(0.5 * f + 10 * (x - 0.5) - 5)
+        return -f
+
+
+class BraninMF(_MultiFidelity):
+    """Branin with three fidelities, negated like ``branin``: the fidelity-dependent
+    coefficients of Kandasamy et al. (2017, BOCA), b(z) = b0 - 0.01 (1 - z),
+    c(z) = c0 - 0.1 (1 - z), t(z) = t0 + 0.005 (1 - z), at z = 0, 1/2, 1 (the top level
+    is Branin itself, maximum -0.397887); costs 1 : 10 : 100, the ratios of
+    Kandasamy et al. (2016, MF-GP-UCB) for three levels."""
+
+    names = Branin.names
+    default_bounds = Branin.default_bounds
+    optimum = Branin.optimum
+    levels = ("z0", "z0.5", "z1")
+    costs = (0.01, 0.1, 1.0)
+
+    @classmethod
+    def f_level(cls, level, x):
+        z = (0.0, 0.5, 1.0)[level]
+        x = np.atleast_2d(x)
+        b = 5.1 / (4 * np.pi**2) - 0.01 * (1 - z)
+        c = 5 / np.pi - 0.1 * (1 - z)
+        t = 1 / (8 * np.pi) + 0.005 * (1 - z)
+        x1, x2 = x[:, 0], x[:, 1]
+        return -((x2 - b * x1**2 + c * x1 - 6.0) ** 2 + 10.0 * (1 - t) * np.cos(x1) + 10.0)
+
+
+_H3_DELTA = np.array([0.01, -0.01, -0.1, 0.1])
+
+
+class Hartmann3MF(_MultiFidelity):
+    """Hartmann-3 with three fidelities (Kandasamy et al. 2016, MF-GP-UCB): level m of
+    M = 3 uses alpha + (M - m) (0.01, -0.01, -0.1, 0.1) in place of alpha (the top
+    level is Hartmann-3 itself, maximum 3.86278); costs 1 : 10 : 100, as there."""
+
+    names = Hartmann3.names
+    default_bounds = Hartmann3.default_bounds
+    optimum = Hartmann3.optimum
+    levels = ("m1", "m2", "m3")
+    costs = (0.01, 0.1, 1.0)
+
+    @classmethod
+    def f_level(cls, level, x):
+        shift = (2, 1, 0)[level]
+        x = np.atleast_2d(x)
+        inner = np.einsum("ij,nij->ni", _H3_A, (x[:, None, :] - _H3_P[None, :, :]) ** 2)
+        return np.exp(-inner) @ (_H_ALPHA + shift * _H3_DELTA)
+
+
+MULTI_FIDELITY = {"forrester-mf": ForresterMF, "branin-mf": BraninMF, "hartmann3-mf": Hartmann3MF}
+
+ANALYTIC = {
+    "cosine": Cosine,
+    "branin": Branin,
+    "hartmann3": Hartmann3,
+    "hartmann6": Hartmann6,
+    **MULTI_FIDELITY,
+}
