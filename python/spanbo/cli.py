@@ -170,8 +170,13 @@ def optimize(config, out, workers, threads, max_evaluations, quiet, as_json):
     _run_campaign(cfg, out or Path("runs") / name, quiet, as_json)
 
 
+MF_PROBLEMS = ("forrester-mf", "branin-mf", "hartmann3-mf")
+
+
 @main.command("test-function")
-@click.argument("name", type=click.Choice(["cosine", "branin", "hartmann3", "hartmann6"]))
+@click.argument(
+    "name", type=click.Choice(["cosine", "branin", "hartmann3", "hartmann6", *MF_PROBLEMS])
+)
 @click.option("--seed", default=0, show_default=True, type=click.IntRange(min=0))
 @click.option("--initial", default=20, show_default=True, type=click.IntRange(min=2))
 @click.option("--iterations", default=15, show_default=True, type=click.IntRange(min=0))
@@ -183,6 +188,18 @@ def optimize(config, out, workers, threads, max_evaluations, quiet, as_json):
     help="Units of the PI/EI margins.",
 )
 @click.option(
+    "--budget",
+    type=click.FloatRange(min=0.0, min_open=True),
+    default=None,
+    help="Multi-fidelity problems (required there): the total cost, in top-level "
+    "evaluations; replaces --initial and --iterations.",
+)
+@click.option(
+    "--single-fidelity",
+    is_flag=True,
+    help="Multi-fidelity problems: evaluate the top level only, --budget evaluations.",
+)
+@click.option(
     "--out",
     type=click.Path(file_okay=False),
     help="Run directory (default: none, nothing is written).",
@@ -190,10 +207,17 @@ def optimize(config, out, workers, threads, max_evaluations, quiet, as_json):
 @click.option("--quiet", is_flag=True, help="No progress bar or per-evaluation lines.")
 @click.option("--json", "as_json", is_flag=True, help="Last stdout line: the result as JSON.")
 @guarded
-def test_function(name, seed, initial, iterations, margin_units, out, quiet, as_json):
+def test_function(
+    name, seed, initial, iterations, margin_units, budget, single_fidelity, out, quiet, as_json
+):
     """Run the optimiser on an analytic problem (the study's check problem: cosine)."""
     from .config import from_dict
 
+    if name in MF_PROBLEMS:
+        _run_multi_fidelity(name, budget, single_fidelity, seed, out, quiet, as_json)
+        return
+    if budget is not None or single_fidelity:
+        raise BadInput("--budget, --single-fidelity: only for " + ", ".join(MF_PROBLEMS))
     cfg = from_dict(
         {
             "seed": seed,
@@ -203,6 +227,39 @@ def test_function(name, seed, initial, iterations, margin_units, out, quiet, as_
         }
     )
     _run_campaign(cfg, out, quiet, as_json)
+
+
+def _run_multi_fidelity(name, budget, single_fidelity, seed, out, quiet, as_json) -> None:
+    from .mf_loop import run_multi_fidelity, run_single_fidelity
+
+    if budget is None:
+        raise BadInput(f"--budget: required for {name}")
+    if out is not None:
+        raise BadInput(f"--out: not available for {name}")
+    _limit_blas_threads()
+    echo = None if quiet else click.echo
+    if single_fidelity:
+        if budget != int(budget) or budget < 3:
+            raise BadInput("--budget: a whole number of evaluations >= 3 with --single-fidelity")
+        res = run_single_fidelity(name, int(budget), seed, echo)
+    else:
+        try:
+            res = run_multi_fidelity(name, budget, seed, echo)
+        except ValueError as e:
+            raise BadInput(f"--budget: {e}") from None
+    bx = ", ".join(f"{k} = {v:.6g}" for k, v in res["best_x"].items())
+    per = ", ".join(f"{k}: {v}" for k, v in res["evaluations_per_level"].items())
+    click.echo(
+        f"recommended: {res['best_value']:.6g} at {bx} (top-level regret {res['regret']:.3g}); "
+        f"cost {res['cost']:.4g} of {budget:g}, {res['evaluations']} evaluations ({per})"
+    )
+    px = ", ".join(f"{k} = {v:.6g}" for k, v in res["predicted_x"].items())
+    click.echo(
+        f"top-level surrogate optimum: {res['predicted_mean']:.6g} +/- "
+        f"{res['predicted_sd']:.2g} at {px}"
+    )
+    if as_json:
+        click.echo(json.dumps(_jsonable(res)))
 
 
 @main.command()

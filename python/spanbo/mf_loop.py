@@ -1,0 +1,411 @@
+"""Multi-fidelity ask/tell: the hedge proposes top-level points, a cost-aware rule
+chooses the level at which to evaluate them.
+
+Iteration n = 1, 2, ... after a nested initial design:
+  * the multi-fidelity GP (mfgp.py) is fitted to every level's data; its top level is
+    the surrogate of the nine-member hedge, exactly as in loop.py: every member
+    maximises its acquisition of the top-level posterior, the hedge picks x;
+  * the level l is the one that maximises the augmented expected improvement of
+    Huang et al. (2006) at x,
+
+        EI_top(x) * corr(f_l(x), f_top(x)) * (1 - sigma_l / sd_l(x)) * cost_top / cost_l,
+
+    with corr from the autoregressive model (mfgp.MultiFidelityGP.correlation), sigma_l
+    the level's fitted noise std and sd_l(x) its predictive std (noise included), so
+    a cheap level is chosen while it still says something about the top level at x.
+    EI_top(x) is common to all levels; it is kept in the record;
+  * after the evaluation the model is refitted and the hedge's gains updated with the
+    top-level posterior mean at every member's candidate.
+
+The budget is counted in top-level evaluations (a level-l evaluation costs
+cost_l / cost_top). A cheaper level is chosen only while a top-level evaluation still
+fits after it, so the run always ends on top-level evaluations; the run stops when a
+top-level evaluation no longer fits.
+
+The recommended point is, of the points evaluated at the top level, the one with the
+largest top-level posterior mean (for deterministic problems: the best top-level
+observation), so its value is one the run has measured. The argmax of the top-level
+posterior mean over the box is reported beside it, with its standard deviation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .acquisition import Acquisition, default_portfolio
+from .doe import optimal_lhs
+from .gp import GPSettings
+from .hedge import Hedge
+from .mfgp import MultiFidelityGP
+from .optim import MaximiserSettings, maximise_all, maximise_mean
+
+_FIT, _SOBOL, _DRAW, _MEAN = 1, 2, 3, 4  # purposes of the derived generators, as loop.py
+EI0 = Acquisition("EI", 0.0)
+
+
+def initial_sizes(dim: int, budget: float, levels: int) -> tuple[int, ...]:
+    """Points of the nested initial design per level, cheapest first: the top level gets
+    d + 1 points but at most a quarter of the budget, and never fewer than 3 (enough to
+    estimate rho and the constant with a residual); the cheapest 10 d; the levels
+    between them are geometric. For 2 levels and d = 1: 10 and 3."""
+    top = max(3, min(dim + 1, int(budget // 4)))
+    low = max(10 * dim, top)
+    if levels == 1:
+        return (top,)
+    sizes = np.geomspace(low, top, levels)
+    return tuple(int(round(s)) for s in sizes)
+
+
+def nested_design(bounds: np.ndarray, sizes: tuple[int, ...], seed: int) -> list[np.ndarray]:
+    """Optimal Latin hypercubes per level, made nested as Le Gratiet and Garnier (2014)
+    do: each point of a level's design replaces the nearest remaining point of the
+    level below it (cheapest first in the returned list)."""
+    bounds = np.asarray(bounds, dtype=float)
+    span = bounds[:, 1] - bounds[:, 0]
+    designs = [None] * len(sizes)
+    designs[-1] = optimal_lhs(bounds, sizes[-1], seed)
+    for lev in range(len(sizes) - 2, -1, -1):
+        d = optimal_lhs(bounds, sizes[lev], seed + 7919 * (len(sizes) - lev))
+        free = list(range(len(d)))
+        for p in designs[lev + 1]:
+            dist = np.max(np.abs((d[free] - p) / span), axis=1)
+            d[free.pop(int(np.argmin(dist)))] = p
+        designs[lev] = d
+    return designs
+
+
+@dataclass
+class MFProposal:
+    """A point and level handed out for evaluation."""
+
+    id: int
+    phase: str  # "initial" or "bo"
+    iteration: int
+    x: list[float]
+    level: int
+    cost: float
+    member: int | None = None
+    candidates: list[list[float]] | None = None
+    scores: list[float] | None = None  # the level factor of every level (None: excluded)
+    ei: float | None = None  # EI of the top level at x
+
+
+@dataclass
+class MFObservation:
+    id: int
+    x: list[float]
+    level: int
+    value: float | None
+    status: str
+
+
+@dataclass
+class _State:
+    initial: list[tuple[int, list[float]]]
+    issued_initial: int = 0
+    iteration: int = 0
+    next_id: int = 0
+    spent: float = 0.0
+    observations: list[MFObservation] = field(default_factory=list)
+    pending: dict[int, MFProposal] = field(default_factory=dict)
+    done: list[MFProposal] = field(default_factory=list)
+
+
+class MultiFidelityOptimizer:
+    """Hedged multi-fidelity Bayesian optimisation over ``bounds`` (maximisation).
+
+    ``costs`` per level, cheapest first, in top-level units (the top one is 1);
+    ``budget`` the total cost allowed, in the same units."""
+
+    def __init__(
+        self,
+        bounds,
+        costs: tuple[float, ...],
+        budget: float,
+        seed: int = 0,
+        initial: tuple[int, ...] | None = None,
+        gp_settings: GPSettings | None = None,
+        max_settings: MaximiserSettings | None = None,
+        margin_units: str = "standardised",
+        eta: float = 4.0,
+        memory: float = 0.7,
+        members: tuple[Acquisition, ...] | None = None,
+    ):
+        self.bounds = np.asarray(bounds, dtype=float)
+        self.dim = len(self.bounds)
+        self.costs = tuple(float(c) / float(costs[-1]) for c in costs)
+        self.levels = len(self.costs)
+        self.top = self.levels - 1
+        self.budget = float(budget)
+        self.seed = int(seed)
+        self.gp_settings = gp_settings or GPSettings()
+        self.max_settings = max_settings or MaximiserSettings()
+        self.margin_units = margin_units
+        self.members = members or default_portfolio()
+        self.hedge = Hedge(len(self.members), eta=eta, memory=memory)
+        sizes = initial or initial_sizes(self.dim, self.budget, self.levels)
+        if len(sizes) != self.levels or min(sizes) < 1:
+            raise ValueError(f"initial: one size >= 1 per level, got {sizes}")
+        design_cost = sum(n * c for n, c in zip(sizes, self.costs, strict=True))
+        if design_cost > self.budget + 1e-9:
+            raise ValueError(
+                f"budget {self.budget:g} is below the initial design's cost {design_cost:g}"
+            )
+        designs = nested_design(self.bounds, tuple(sizes), self.seed)
+        self.s = _State(initial=[(lev, x.tolist()) for lev, d in enumerate(designs) for x in d])
+        self._cache: tuple[tuple, MultiFidelityGP] | None = None
+
+    def _rng(self, purpose: int, counter: int) -> np.random.Generator:
+        return np.random.default_rng([self.seed, purpose, counter])
+
+    # -- data ----------------------------------------------------------------------
+    def data(self, level: int) -> tuple[np.ndarray, np.ndarray]:
+        ok = [o for o in self.s.observations if o.status == "ok" and o.level == level]
+        x = np.array([o.x for o in ok], dtype=float).reshape(len(ok), self.dim)
+        return x, np.array([o.value for o in ok], dtype=float)
+
+    def model(self) -> MultiFidelityGP:
+        """The model fitted to every successful observation (cached per data sizes)."""
+        data = [self.data(lev) for lev in range(self.levels)]
+        key = tuple(len(y) for _, y in data)
+        if min(key) == 0:
+            raise RuntimeError("every level needs a successful evaluation to fit the model")
+        if self._cache is None or self._cache[0] != key:
+            mf = MultiFidelityGP(self.bounds, self.levels, self.gp_settings)
+            mf.fit([x for x, _ in data], [y for _, y in data], self._rng(_FIT, sum(key)))
+            self._cache = (key, mf)
+        return self._cache[1]
+
+    def _fantasy_model(self) -> MultiFidelityGP:
+        """The model with pending points believed at their level's posterior mean."""
+        mf = self.model()
+        if not self.s.pending:
+            return mf
+        xs, ys = [], []
+        for lev in range(self.levels):
+            x, y = self.data(lev)
+            xp = [p.x for p in self.s.pending.values() if p.level == lev]
+            if xp:
+                xp = np.array(xp, dtype=float)
+                x, y = np.vstack([x, xp]), np.concatenate([y, mf.predict(xp, lev)[0]])
+            xs.append(x)
+            ys.append(y)
+        return MultiFidelityGP(self.bounds, self.levels, self.gp_settings).fit(
+            xs, ys, None, hypers=mf.hypers
+        )
+
+    @property
+    def committed(self) -> float:
+        """Cost spent plus the cost of the evaluations in flight."""
+        return self.s.spent + sum(p.cost for p in self.s.pending.values())
+
+    @property
+    def finished(self) -> bool:
+        """No top-level evaluation fits in the budget any more (nor, by the reserve
+        rule, any other), and the initial design is issued."""
+        return (
+            self.s.issued_initial == len(self.s.initial)
+            and self.committed + self.costs[self.top] > self.budget + 1e-9
+        )
+
+    def recommend(self) -> tuple[np.ndarray | None, float | None]:
+        """Of the points evaluated at the top level, the one with the largest top-level
+        posterior mean, and its observed value."""
+        x, y = self.data(self.top)
+        if not len(y):
+            return None, None
+        try:
+            mu, _ = self.model().predict(x)
+        except RuntimeError:
+            mu = y
+        i = int(np.argmax(mu))
+        return x[i], float(y[i])
+
+    def predicted_optimum(self) -> tuple[np.ndarray, float, float]:
+        """argmax of the top-level posterior mean over the box, its mean and std."""
+        rng = self._rng(_MEAN, len(self.s.observations))
+        return maximise_mean(self.model().view(), rng, self.max_settings)
+
+    # -- ask -----------------------------------------------------------------------
+    def ask(self) -> MFProposal | None:
+        """The next (x, level), or None when the budget is spent."""
+        s = self.s
+        if s.issued_initial < len(s.initial):
+            lev, x = s.initial[s.issued_initial]
+            s.issued_initial += 1
+            p = MFProposal(s.next_id, "initial", 0, list(x), lev, self.costs[lev])
+        elif self.finished:
+            return None
+        else:
+            p = self._ask_hedged()
+        s.next_id += 1
+        s.pending[p.id] = p
+        return p
+
+    def _taken(self, level: int) -> np.ndarray:
+        pts = [o.x for o in self.s.observations if o.level == level]
+        pts += [p.x for p in self.s.pending.values() if p.level == level]
+        return np.array(pts, dtype=float).reshape(len(pts), self.dim)
+
+    def level_scores(self, mf: MultiFidelityGP, x: np.ndarray) -> list[float | None]:
+        """corr(f_l(x), f_top(x)) (1 - sigma_l / sd_l(x)) cost_top / cost_l for every
+        level that the budget allows and where x is not already evaluated or pending
+        (None for the others)."""
+        left = self.budget - self.committed
+        span = self.bounds[:, 1] - self.bounds[:, 0]
+        tol = self.max_settings.duplicate_tol
+        out: list[float | None] = []
+        for lev in range(self.levels):
+            need = self.costs[lev] + (0.0 if lev == self.top else self.costs[self.top])
+            taken = self._taken(lev)
+            near = len(taken) and np.min(np.max(np.abs((taken - x) / span), axis=1)) <= tol
+            if need > left + 1e-9 or (near and lev != self.top):
+                out.append(None)
+                continue
+            corr = float(mf.correlation(x[None, :], lev)[0])
+            _, sd = mf.predict(x[None, :], lev)
+            noise = 1.0 - min(mf.noise_sd(lev) / float(sd[0]), 1.0)
+            out.append(corr * noise * self.costs[self.top] / self.costs[lev])
+        return out
+
+    def _ask_hedged(self) -> MFProposal:
+        s = self.s
+        n = s.iteration + 1
+        mf = self._fantasy_model()
+        view = mf.view()
+        tau = float(np.max(view.y_raw))
+        margin = view.y_std if self.margin_units == "standardised" else 1.0
+        taken = self._taken(self.top)
+        cands, _ = maximise_all(
+            view, self.members, tau, margin, taken, self._rng(_SOBOL, n), self.max_settings
+        )
+        means, _ = view.predict(cands)
+        j = self.hedge.choose(means, self._rng(_DRAW, n))
+        x = cands[j]
+        scores = self.level_scores(mf, x)
+        lev = int(np.argmax([-np.inf if v is None else v for v in scores]))
+        mu, sd = view.predict(x[None, :])
+        ei = float(EI0.value(mu, sd, tau)[0])
+        s.iteration = n
+        return MFProposal(
+            s.next_id,
+            "bo",
+            n,
+            [float(v) for v in x],
+            lev,
+            self.costs[lev],
+            member=j,
+            candidates=cands.tolist(),
+            scores=scores,
+            ei=ei,
+        )
+
+    # -- tell ----------------------------------------------------------------------
+    def tell(self, pid: int, value: float | None, status: str = "ok") -> MFProposal:
+        """Record the result of proposal ``pid``; after a hedged one refit the model and
+        update the gains with the top-level posterior mean at every candidate."""
+        p = self.s.pending.pop(pid)
+        self.s.spent += p.cost
+        v = None if status != "ok" else float(value)
+        self.s.observations.append(MFObservation(pid, list(p.x), p.level, v, status))
+        if p.phase == "bo":
+            rewards, _ = self.model().predict(np.array(p.candidates))
+            self.hedge.update(rewards)
+        self.s.done.append(p)
+        return p
+
+    def counts(self) -> list[int]:
+        """Evaluations per level, cheapest first."""
+        return [sum(1 for o in self.s.observations if o.level == lev) for lev in range(self.levels)]
+
+
+# -- runs on the analytic problems -------------------------------------------------------
+def single_fidelity_initial(budget: int, dim: int) -> int:
+    """The initial design of a single-fidelity run of ``budget`` evaluations: a third
+    of the budget, at least d + 1 and at most the study's 20 (never the whole budget
+    when it can be helped)."""
+    return int(min(max(budget - 1, 2), max(dim + 1, min(20, budget // 3))))
+
+
+def _result(problem, x, value, cost, counts, predicted, wall) -> dict:
+    names = problem.names
+    px, pm, ps = predicted
+    return {
+        "problem": problem.__class__.__name__,
+        "best_value": value,
+        "best_x": None if x is None else dict(zip(names, map(float, x), strict=True)),
+        "regret": None if value is None else float(problem.optimum - value),
+        "cost": float(cost),
+        "evaluations": int(sum(counts)),
+        "evaluations_per_level": dict(zip(problem.levels, map(int, counts), strict=True)),
+        "predicted_x": None if px is None else dict(zip(names, map(float, px), strict=True)),
+        "predicted_mean": pm,
+        "predicted_sd": ps,
+        "wall_s": wall,
+    }
+
+
+def run_multi_fidelity(kind: str, budget: float, seed: int, echo=None) -> dict:
+    """A multi-fidelity run of problem ``kind`` (objectives.MULTI_FIDELITY) with
+    ``budget`` in top-level evaluations, one evaluation at a time."""
+    import time
+
+    from .objectives import MULTI_FIDELITY
+
+    t0 = time.time()
+    problem = MULTI_FIDELITY[kind]()
+    opt = MultiFidelityOptimizer(problem.default_bounds, problem.costs, budget, seed)
+    while (p := opt.ask()) is not None:
+        ev = problem.evaluate(dict(zip(problem.names, p.x, strict=True)), p.level)
+        opt.tell(p.id, ev.value, ev.status)
+        if echo is not None:
+            bx, bv = opt.recommend()
+            pt = " ".join(f"{k}={v:+.4f}" for k, v in zip(problem.names, p.x, strict=True))
+            tag = f"it {p.iteration:3d}" if p.phase == "bo" else "initial"
+            who = opt.members[p.member].name if p.member is not None else "LHS"
+            best = "-" if bv is None else f"{bv:+.6g}"
+            echo(
+                f"[cost {opt.s.spent:6.2f}/{budget:g}] {tag}  {problem.levels[p.level]:>5}  "
+                f"{pt}  f={ev.value:+.6g}  best={best}  {who}"
+            )
+    bx, bv = opt.recommend()
+    return _result(
+        problem, bx, bv, opt.s.spent, opt.counts(), opt.predicted_optimum(), time.time() - t0
+    )
+
+
+def run_single_fidelity(kind: str, budget: int, seed: int, echo=None) -> dict:
+    """The single-fidelity optimiser (loop.py, unchanged) on the top level of problem
+    ``kind`` with ``budget`` evaluations, the initial design included."""
+    import time
+
+    from .campaign import Campaign
+    from .config import from_dict
+    from .objectives import MULTI_FIDELITY
+
+    t0 = time.time()
+    problem = MULTI_FIDELITY[kind]()
+    n0 = single_fidelity_initial(int(budget), len(problem.names))
+    cfg = from_dict(
+        {
+            "seed": seed,
+            "objective": {"kind": kind},
+            "design": {"initial": n0},
+            "optimizer": {"iterations": int(budget) - n0},
+        }
+    )
+    res = Campaign(cfg, None, progress=False, echo=echo).run()
+    counts = [0] * (len(problem.levels) - 1) + [res.evaluations]
+    bx = None if res.best_x is None else [res.best_x[n] for n in problem.names]
+    px = None if res.predicted_x is None else [res.predicted_x[n] for n in problem.names]
+    return _result(
+        problem,
+        bx,
+        res.best_value,
+        float(res.evaluations),
+        counts,
+        (px, res.predicted_mean, res.predicted_sd),
+        time.time() - t0,
+    )

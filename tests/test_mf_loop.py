@@ -1,0 +1,140 @@
+import json
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from spanbo.cli import main
+from spanbo.mf_loop import (
+    MultiFidelityOptimizer,
+    initial_sizes,
+    nested_design,
+    run_multi_fidelity,
+    single_fidelity_initial,
+)
+from spanbo.objectives import MULTI_FIDELITY, Branin, BraninMF, ForresterMF, Hartmann3, Hartmann3MF
+
+
+def _box(cls, n, seed=0):
+    b = np.array(cls.default_bounds)
+    return b[:, 0] + np.random.default_rng(seed).uniform(size=(n, len(b))) * (b[:, 1] - b[:, 0])
+
+
+@pytest.mark.parametrize("mf,sf", [(BraninMF, Branin), (Hartmann3MF, Hartmann3)])
+def test_the_top_level_is_the_single_fidelity_problem(mf, sf):
+    x = _box(mf, 500)
+    assert np.array_equal(mf.f_level(-1, x), sf.f(x)) and np.array_equal(mf.f(x), sf.f(x))
+    assert mf.optimum == sf.optimum
+    for lev in range(len(mf.levels) - 1):
+        c = np.corrcoef(mf.f_level(lev, x), sf.f(x))[0, 1]
+        assert 0.99 < c < 1.0  # close, not equal: the literature's cheap levels
+
+
+def test_forrester_levels_in_closed_form():
+    x = np.array([[0.0], [0.5], [0.75724876], [1.0]])
+    f = (6 * x[:, 0] - 2) ** 2 * np.sin(12 * x[:, 0] - 4)
+    assert np.allclose(ForresterMF.f(x), -f)
+    assert np.allclose(ForresterMF.f_level(0, x), -(0.5 * f + 10 * (x[:, 0] - 0.5) - 5))
+    assert ForresterMF.f(x)[2] == pytest.approx(ForresterMF.optimum, abs=1e-7)
+    assert np.all(ForresterMF.f(_box(ForresterMF, 5000)) <= ForresterMF.optimum + 1e-12)
+
+
+@pytest.mark.parametrize("cls", list(MULTI_FIDELITY.values()))
+def test_costs_are_in_top_level_units_and_increase(cls):
+    assert cls.costs[-1] == 1.0 and list(cls.costs) == sorted(cls.costs)
+    assert len(cls.costs) == len(cls.levels)
+    ev = cls().evaluate(dict(zip(cls.names, _box(cls, 1)[0], strict=True)), 0)
+    assert ev.status == "ok"
+
+
+def test_the_initial_design_is_nested_and_sized_by_the_rule():
+    assert initial_sizes(3, 10.0, 3) == (30, 9, 3)
+    assert initial_sizes(2, 20.0, 3)[-1] == 3 and initial_sizes(3, 20.0, 3)[-1] == 4
+    sizes = initial_sizes(2, 10.0, 3)
+    assert sizes == (20, 8, 3)
+    d = nested_design(np.array(Branin.default_bounds), sizes, 4)
+    assert [len(x) for x in d] == list(sizes)
+    for lo, hi in zip(d[:-1], d[1:], strict=True):
+        for p in hi:
+            assert np.min(np.max(np.abs(lo - p), axis=1)) == 0.0
+    assert single_fidelity_initial(30, 2) == 10 and single_fidelity_initial(60, 3) == 20
+    assert single_fidelity_initial(5, 3) == 4
+
+
+def _drive(opt, problem):
+    log = []
+    while (p := opt.ask()) is not None:
+        ev = problem.evaluate(dict(zip(problem.names, p.x, strict=True)), p.level)
+        opt.tell(p.id, ev.value)
+        log.append((p.phase, p.level, tuple(p.x), ev.value))
+    return log
+
+
+def test_a_run_keeps_to_its_budget_ends_at_the_top_and_repeats_for_a_seed():
+    prob = ForresterMF()
+    runs = []
+    for _ in range(2):
+        opt = MultiFidelityOptimizer(prob.default_bounds, prob.costs, 7.0, seed=3)
+        runs.append(_drive(opt, prob))
+        assert opt.s.spent <= 7.0 + 1e-9 and opt.s.spent > 7.0 - 1.0
+        assert runs[-1][-1][1] == 1  # the last evaluation is a top-level one
+        x, v = opt.recommend()
+        xt, yt = opt.data(1)
+        assert v == float(np.max(yt))  # deterministic: the best top-level observation
+    assert runs[0] == runs[1]
+    assert {lev for ph, lev, _, _ in runs[0] if ph == "bo"} == {0, 1}
+
+
+def test_the_level_rule_weighs_correlation_by_cost():
+    """Equal costs: the top level always wins (its correlation with itself is 1); a
+    low level is excluded where it was evaluated; a cheap level wins far from its data
+    when it is well correlated with the top level."""
+    prob = BraninMF()
+    opt = MultiFidelityOptimizer(prob.default_bounds, prob.costs, 20.0, seed=0)
+    while opt.s.issued_initial < len(opt.s.initial):
+        p = opt.ask()
+        opt.tell(p.id, prob.evaluate(dict(zip(prob.names, p.x, strict=True)), p.level).value)
+    mf = opt.model()
+    far = np.array([7.7, 13.3])
+    scores = opt.level_scores(mf, far)
+    _, sd = mf.predict(far[None, :])
+    assert scores[2] == pytest.approx(1.0 - mf.noise_sd(2) / sd[0], rel=1e-12)
+    assert scores[0] > scores[2]
+    x0 = np.array(opt.data(0)[0][5])
+    assert opt.level_scores(mf, x0)[0] is None
+    equal = MultiFidelityOptimizer(prob.default_bounds, (1.0, 1.0, 1.0), 40.0, seed=0)
+    equal.s, equal._cache = opt.s, None
+    s = equal.level_scores(equal.model(), far)
+    assert int(np.argmax(s)) == 2
+
+
+def test_multi_fidelity_finds_forrester_over_seeds():
+    """Forrester's problem at a budget of 8 top-level evaluations: most seeds end
+    within 1e-3 of the maximum (a run may stop at the local maximum near x = 0.14:
+    seeds 3 and 4 of 0..5 do)."""
+    regrets = [run_multi_fidelity("forrester-mf", 8.0, seed)["regret"] for seed in range(4)]
+    assert np.median(regrets) < 1e-3
+    assert sum(r < 1e-3 for r in regrets) >= 3
+
+
+def test_cli_budget_runs_and_bad_input():
+    r = CliRunner().invoke(
+        main, ["test-function", "forrester-mf", "--budget", "6", "--seed", "1", "--json"]
+    )
+    assert r.exit_code == 0, r.output
+    d = json.loads(r.output.strip().splitlines()[-1])
+    assert {"best_value", "best_x", "cost", "evaluations"} <= set(d)
+    assert d["cost"] <= 6 and d["evaluations"] == sum(d["evaluations_per_level"].values())
+    r = CliRunner().invoke(
+        main, ["test-function", "forrester-mf", "--budget", "6", "--single-fidelity", "--json"]
+    )
+    d = json.loads(r.output.strip().splitlines()[-1])
+    assert r.exit_code == 0 and d["cost"] == 6 and d["evaluations_per_level"] == {"low": 0, "high": 6}
+    for argv in (
+        ["test-function", "forrester-mf"],
+        ["test-function", "branin", "--budget", "5"],
+        ["test-function", "branin-mf", "--budget", "2"],
+        ["test-function", "branin-mf", "--budget", "4.5", "--single-fidelity"],
+    ):
+        r = CliRunner().invoke(main, argv)
+        assert r.exit_code == 2 and r.output.startswith("error: "), (argv, r.output)
