@@ -2,13 +2,15 @@
 
     python -m spanbo.benchmarks.multifidelity [--problems branin-mf hartmann3-mf]
         [--budgets 10 20] [--seeds 20] [--workers 2] [--records FILE.jsonl]
+        [--table-only]
 
 For every problem, budget C (in top-level evaluations) and seed 0 .. seeds - 1: one
 multi-fidelity run at budget C (mf_loop.py) and one single-fidelity run of 3 C
 top-level evaluations (loop.py, the initial design included). Prints the median and
 90th percentile of the top-level regret (the global maximum less the top-level value
 at the recommended point) and whether the median at C is at most the single-fidelity
-median at 3 C. ``--records`` appends one JSON line per run as it finishes.
+median at 3 C. ``--records`` appends one JSON line per run as it finishes;
+``--table-only`` prints the table from such a file without running anything.
 """
 
 from __future__ import annotations
@@ -34,7 +36,7 @@ def one(kind: str, budget: int, mode: str, seed: int) -> dict:
         r = run_multi_fidelity(kind, float(budget), seed)
     else:
         r = run_single_fidelity(kind, SF_FACTOR * budget, seed)
-    return {"problem": kind, "budget": budget, "mode": mode, "seed": seed, **r}
+    return {**r, "problem": kind, "budget": budget, "mode": mode, "seed": seed}
 
 
 def table(runs: list[dict], problems, budgets) -> list[str]:
@@ -68,7 +70,13 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--records", default=None)
+    ap.add_argument("--table-only", action="store_true")
     a = ap.parse_args()
+    if a.table_only:
+        with open(a.records) as f:
+            runs = [json.loads(line) for line in f if line.strip()]
+        print("\n".join(table(runs, a.problems, a.budgets)))
+        return
     tasks = [
         (kind, c, mode, seed)
         for c in a.budgets
