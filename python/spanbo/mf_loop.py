@@ -20,7 +20,10 @@ Iteration n = 1, 2, ... after a nested initial design:
 The budget is counted in top-level evaluations (a level-l evaluation costs
 cost_l / cost_top). A cheaper level is chosen only while a top-level evaluation still
 fits after it, so the run always ends on top-level evaluations; the run stops when a
-top-level evaluation no longer fits.
+top-level evaluation no longer fits. The last top-level evaluation that fits (when
+less than two are left and nothing is in flight) goes to the argmax of the top-level
+posterior mean over the box, the model's answer, unless that point is already
+evaluated at the top level (then the hedge proposes as before).
 
 The recommended point is, of the points evaluated at the top level, the one with the
 largest top-level posterior mean (for deterministic problems: the best top-level
@@ -41,7 +44,7 @@ from .hedge import Hedge
 from .mfgp import MultiFidelityGP
 from .optim import MaximiserSettings, maximise_all, maximise_mean
 
-_FIT, _SOBOL, _DRAW, _MEAN = 1, 2, 3, 4  # purposes of the derived generators, as loop.py
+_FIT, _SOBOL, _DRAW, _MEAN, _FINAL = 1, 2, 3, 4, 5  # purposes of the derived generators
 EI0 = Acquisition("EI", 0.0)
 
 
@@ -81,7 +84,7 @@ class MFProposal:
     """A point and level handed out for evaluation."""
 
     id: int
-    phase: str  # "initial" or "bo"
+    phase: str  # "initial", "bo", or "final" (the top-level posterior mean's argmax)
     iteration: int
     x: list[float]
     level: int
@@ -239,7 +242,7 @@ class MultiFidelityOptimizer:
         elif self.finished:
             return None
         else:
-            p = self._ask_hedged()
+            p = self._ask_final() or self._ask_hedged()
         s.next_id += 1
         s.pending[p.id] = p
         return p
@@ -269,6 +272,26 @@ class MultiFidelityOptimizer:
             noise = 1.0 - min(mf.noise_sd(lev) / float(sd[0]), 1.0)
             out.append(corr * noise * self.costs[self.top] / self.costs[lev])
         return out
+
+    def _ask_final(self) -> MFProposal | None:
+        """The last top-level evaluation at the argmax of the top-level posterior mean,
+        when less than two top-level evaluations are left and nothing is in flight;
+        None otherwise, or when that point is already evaluated at the top level."""
+        s = self.s
+        if s.pending or self.budget - self.committed >= 2 * self.costs[self.top] - 1e-9:
+            return None
+        x, _, _ = maximise_mean(
+            self.model().view(), self._rng(_FINAL, len(s.observations)), self.max_settings
+        )
+        taken = self._taken(self.top)
+        span = self.bounds[:, 1] - self.bounds[:, 0]
+        if len(taken) and np.min(np.max(np.abs((taken - x) / span), axis=1)) <= (
+            self.max_settings.duplicate_tol
+        ):
+            return None
+        return MFProposal(
+            s.next_id, "final", s.iteration, [float(v) for v in x], self.top, self.costs[self.top]
+        )
 
     def _ask_hedged(self) -> MFProposal:
         s = self.s
@@ -363,8 +386,9 @@ def run_multi_fidelity(kind: str, budget: float, seed: int, echo=None) -> dict:
         if echo is not None:
             bx, bv = opt.recommend()
             pt = " ".join(f"{k}={v:+.4f}" for k, v in zip(problem.names, p.x, strict=True))
-            tag = f"it {p.iteration:3d}" if p.phase == "bo" else "initial"
-            who = opt.members[p.member].name if p.member is not None else "LHS"
+            tag = f"it {p.iteration:3d}" if p.phase != "initial" else "initial"
+            who = {"initial": "LHS", "final": "argmax mu"}.get(p.phase)
+            who = who or opt.members[p.member].name
             best = "-" if bv is None else f"{bv:+.6g}"
             echo(
                 f"[cost {opt.s.spent:6.2f}/{budget:g}] {tag}  {problem.levels[p.level]:>5}  "

@@ -2,7 +2,7 @@
 
     python -m spanbo.benchmarks.multifidelity [--problems branin-mf hartmann3-mf]
         [--budgets 10 20] [--seeds 20] [--workers 2] [--records FILE.jsonl]
-        [--table-only]
+        [--modes mf sf] [--table-only]
 
 For every problem, budget C (in top-level evaluations) and seed 0 .. seeds - 1: one
 multi-fidelity run at budget C (mf_loop.py) and one single-fidelity run of 3 C
@@ -10,7 +10,8 @@ top-level evaluations (loop.py, the initial design included). Prints the median 
 90th percentile of the top-level regret (the global maximum less the top-level value
 at the recommended point) and whether the median at C is at most the single-fidelity
 median at 3 C. ``--records`` appends one JSON line per run as it finishes;
-``--table-only`` prints the table from such a file without running anything.
+``--modes`` runs only the multi-fidelity (mf) or single-fidelity (sf) half;
+``--table-only`` prints the table from such files without running anything.
 """
 
 from __future__ import annotations
@@ -69,12 +70,15 @@ def main() -> None:
     ap.add_argument("--budgets", nargs="+", type=int, default=[10, 20])
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--workers", type=int, default=2)
-    ap.add_argument("--records", default=None)
+    ap.add_argument("--records", nargs="+", default=None, help="the first one is appended to")
+    ap.add_argument("--modes", nargs="+", default=["mf", "sf"], choices=["mf", "sf"])
     ap.add_argument("--table-only", action="store_true")
     a = ap.parse_args()
     if a.table_only:
-        with open(a.records) as f:
-            runs = [json.loads(line) for line in f if line.strip()]
+        runs = []
+        for path in a.records:
+            with open(path) as f:
+                runs += [json.loads(line) for line in f if line.strip()]
         print("\n".join(table(runs, a.problems, a.budgets)))
         return
     tasks = [
@@ -82,7 +86,7 @@ def main() -> None:
         for c in a.budgets
         for kind in a.problems
         for seed in range(a.seeds)
-        for mode in ("mf", "sf")
+        for mode in a.modes
     ]
     t0 = time.time()
     runs = []
@@ -92,7 +96,7 @@ def main() -> None:
             r = fut.result()
             runs.append(r)
             if a.records:
-                with open(a.records, "a") as f:
+                with open(a.records[0], "a") as f:
                     f.write(json.dumps(r) + "\n")
     wall = time.time() - t0
     print(
