@@ -22,12 +22,15 @@ fmt:
 	ruff check --fix python tests
 	cargo fmt --all
 
-bench:          ## optimiser benchmarks
+bench:          ## optimiser and solver benchmarks
 	python -m spanbo.benchmarks.overhead
 	python -m spanbo.benchmarks.cosine_seeds
 	python -m spanbo.benchmarks.cosine_seeds --margin-units raw
 	cargo bench --bench step -- 20 standard
+	spanbo bench --resolution quick --steps 60
+	spanbo bench --resolution standard --steps 60
 
 validate:       ## the solver's validation (about 25 min on 2 cores)
 	spanbo validate plate-re100 --resolution standard --aoa 25 --aoa 30
 	spanbo bench --resolution standard --steps 30
+	spanbo bench --resolution fine --steps 20
