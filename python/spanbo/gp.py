@@ -201,14 +201,19 @@ class GaussianProcess:
         self._factor(z)
         return self
 
-    def _factor(self, z: np.ndarray) -> None:
+    def _factor_kernel(self) -> None:
+        """The fitted hyperparameters' length scales, variances and the Cholesky factor
+        of the covariance of the observations (``low``, with the ``jitter`` it took)."""
         h = self.hyper
         self.ell = np.asarray(h.length, dtype=float) * np.ones(self.dim)
         self.sf2 = h.signal**2
         self.sn2 = h.noise**2
-        n = len(z)
         kmat = _kernel(self.settings.kernel, _sqdist(self.u, self.u, self.ell), self.sf2)
-        self.low, self.jitter = robust_cholesky(kmat + self.sn2 * np.eye(n))
+        self.low, self.jitter = robust_cholesky(kmat + self.sn2 * np.eye(len(self.u)))
+
+    def _factor(self, z: np.ndarray) -> None:
+        self._factor_kernel()
+        n = len(z)
         if self.settings.prior_mean == "ml":
             kinv1 = cho_solve((self.low, True), np.ones(n))
             self.mean_z = float(kinv1 @ z / kinv1.sum())

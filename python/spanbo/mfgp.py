@@ -121,13 +121,7 @@ class Discrepancy(GaussianProcess):
         return nll, -np.array(grads)
 
     def _factor(self, z: np.ndarray) -> None:
-        h = self.hyper
-        self.ell = np.asarray(h.length, dtype=float) * np.ones(self.dim)
-        self.sf2 = h.signal**2
-        self.sn2 = h.noise**2
-        n = len(z)
-        kmat = _kernel(self.settings.kernel, _sqdist(self.u, self.u, self.ell), self.sf2)
-        self.low, self.jitter = robust_cholesky(kmat + self.sn2 * np.eye(n))
+        self._factor_kernel()
         f, t = self._basis(), self._target(z)
         coef = self._gls(self.low, f, t)
         self.mean_z = float(coef[0])  # beta in standardised units (with rho m taken out)
