@@ -246,20 +246,7 @@ crate::wide! {
             let srow = (sj as usize + ss[1] * sk as usize) * ss[0];
             let s0 = (srow as isize + d[0] + i0 as isize) as usize;
             let o = &mut plane[j * os[0] + i0..j * os[0] + i1];
-            let s = &src[s0..s0 + (i1 - i0)];
-            if w == 1.0 {
-                for (a, b) in o.iter_mut().zip(s) {
-                    *a += *b;
-                }
-            } else if w == -1.0 {
-                for (a, b) in o.iter_mut().zip(s) {
-                    *a -= *b;
-                }
-            } else {
-                for (a, b) in o.iter_mut().zip(s) {
-                    *a += w * *b;
-                }
-            }
+            add_scaled(o, &src[s0..s0 + (i1 - i0)], w);
         }
     }
 }
@@ -324,18 +311,23 @@ crate::wide! {
                 let s0 =
                     ((sj as usize + ss[1] * sk as usize) * ss[0]) as isize + d[0] + i0 as isize;
                 let src = &t.src[s0 as usize..s0 as usize + (i1 - i0)];
-                let o = &mut row[i0..i1];
-                let w = t.w;
-                if w == 1.0 {
-                    o.iter_mut().zip(src).for_each(|(a, b)| *a += *b);
-                } else if w == -1.0 {
-                    o.iter_mut().zip(src).for_each(|(a, b)| *a -= *b);
-                } else {
-                    o.iter_mut().zip(src).for_each(|(a, b)| *a += w * *b);
-                }
+                add_scaled(&mut row[i0..i1], src, t.w);
             }
         }
         }
+}
+
+/// `o += w s`, exactly `o + s` or `o - s` for `w = 1` or `-1` (inlined into the
+/// stencils' full-width loops).
+#[inline(always)]
+fn add_scaled(o: &mut [f64], s: &[f64], w: f64) {
+    if w == 1.0 {
+        o.iter_mut().zip(s).for_each(|(a, b)| *a += *b);
+    } else if w == -1.0 {
+        o.iter_mut().zip(s).for_each(|(a, b)| *a -= *b);
+    } else {
+        o.iter_mut().zip(s).for_each(|(a, b)| *a += w * *b);
+    }
 }
 
 /// Arrays smaller than this are processed on one thread.
