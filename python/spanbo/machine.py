@@ -4,7 +4,7 @@ stated as a fraction of what the machine allows, beside its CPU model.
 The DGEMM rate is the larger of faer's (the library of the solver's transforms, on the
 solver's own thread pool) and numpy's BLAS on as many threads; the copy rate is a
 streaming copy much larger than the caches (bytes read plus written per second). Both
-are best-of-three, so a busy moment lowers them less than it lowers a timing."""
+are the best of ten, so a busy moment lowers them less than it lowers a timing."""
 
 from __future__ import annotations
 
@@ -29,7 +29,7 @@ def cpu_model() -> str:
 
 def numpy_dgemm_rate(n: int = 1536, threads: int | None = None) -> float:
     """Flops per second of numpy's ``a @ b`` of order ``n`` on ``threads`` BLAS threads
-    (default: the solver's thread count), best of three."""
+    (default: the solver's thread count), best of ten."""
     from ._solver import machine_probe  # noqa: F401  (the extension must load first)
 
     threads = threads or len(os.sched_getaffinity(0))
@@ -44,7 +44,7 @@ def numpy_dgemm_rate(n: int = 1536, threads: int | None = None) -> float:
     try:
         a @ b
         best = float("inf")
-        for _ in range(3):
+        for _ in range(10):
             t = time.perf_counter()
             a @ b
             best = min(best, time.perf_counter() - t)

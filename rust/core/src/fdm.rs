@@ -873,6 +873,33 @@ crate::wide! {
     }
 }
 
+crate::wide! {
+    /// `y += x` entrywise.
+    fn add_rows(y: &mut [f64], x: &[f64]) {
+        for (a, b) in y.iter_mut().zip(x) {
+            *a += *b;
+        }
+    }
+}
+
+/// `y += x` entrywise, in parallel.
+fn add_assign(y: &mut [f64], x: &[f64]) {
+    const CHUNK: usize = 1 << 14;
+    y.par_chunks_mut(CHUNK)
+        .zip(x.par_chunks(CHUNK))
+        .for_each(|(a, b)| add_rows(a, b));
+}
+
+/// `K(a, b)` is positive definite for `a, b >= 0`, not both 0.
+fn check_coef(coef: KCoef) -> Result<(), SolverError> {
+    require(
+        coef.a >= 0.0 && coef.b >= 0.0 && coef.a + coef.b > 0.0,
+        "K coefficients",
+        coef.a,
+        "need a, b >= 0, not both 0",
+    )
+}
+
 /// A raw pointer shared by the line-solve rows (each writes a disjoint range).
 #[derive(Clone, Copy)]
 struct SyncPtr(*mut f64);
@@ -1067,12 +1094,7 @@ impl FdmSolver {
             m as f64,
             "must be in 1..=workspace max_rhs",
         )?;
-        require(
-            coef.a >= 0.0 && coef.b >= 0.0 && coef.a + coef.b > 0.0,
-            "K coefficients",
-            coef.a,
-            "need a, b >= 0, not both 0",
-        )?;
+        check_coef(coef)?;
         let mut flops = 0.0;
         for c in 0..3 {
             let (ilo, ishape) = self.ranges(in_l, c)?;
@@ -1113,7 +1135,8 @@ impl FdmSolver {
     }
 
     /// Component `c` of one right-hand side (`rhs` of layout `in_l`, `out` of `out_l`),
-    /// through full z-lines. Returns the flops.
+    /// through full z-lines, the spectral data held in the third work buffer. Returns
+    /// the flops.
     fn component_single(
         &self,
         coef: KCoef,
@@ -1124,13 +1147,7 @@ impl FdmSolver {
         out: &mut [f64],
         work: &mut FdmWorkspace,
     ) -> Result<f64, SolverError> {
-        let par = self.par();
-        let (ilo, ishape) = self.ranges(in_l, c)?;
-        let (olo, oshape) = self.ranges(out_l, c)?;
-        let full = self.layout.blocks[c].shape;
-        let ax = &self.axes[c];
-        let plane = full[0] * full[1];
-        let nfull = plane * full[2];
+        let nfull = self.layout.blocks[c].len();
         let [b0, b1, b2] = &mut work.buf;
         let have = b0.len().min(b1.len()).min(b2.len());
         require(
@@ -1139,80 +1156,127 @@ impl FdmSolver {
             have as f64,
             "smaller than a component",
         )?;
+        let spec = &mut b2[..nfull];
+        let f1 = self.forward_component(coef, c, in_l, rhs, spec, false, b0, b1)?;
+        let f2 = self.inverse_component(c, spec, out_l, out, b0)?;
+        Ok(f1 + f2)
+    }
+
+    /// Forward half of component `c` of a solve: `spec` (the component's spectral
+    /// vector, `[n_x][n_y][n_z]` x fastest) becomes (or, with `add`, gains)
+    /// `L^-1 V_y^T V_x^T R_in^T rhs`, with `L` the z-line operators (see
+    /// [`FdmSolver::solve_blocks`]). `t0`, `t1`: scratch of a component's length.
+    /// Returns the flops.
+    #[allow(clippy::too_many_arguments)]
+    fn forward_component(
+        &self,
+        coef: KCoef,
+        c: usize,
+        in_l: &Layout,
+        rhs: &[f64],
+        spec: &mut [f64],
+        add: bool,
+        t0: &mut [f64],
+        t1: &mut [f64],
+    ) -> Result<f64, SolverError> {
+        let par = self.par();
+        let (ilo, ishape) = self.ranges(in_l, c)?;
+        let full = self.layout.blocks[c].shape;
+        let ax = &self.axes[c];
+        let plane = full[0] * full[1];
+        let nfull = plane * full[2];
+        check_len("spectral component", nfull, spec.len())?;
         let ilen = ishape[0] * ishape[1] * ishape[2];
-        let olen = oshape[0] * oshape[1] * oshape[2];
         let in_off = in_l.blocks[c].offset;
-        let out_off = out_l.blocks[c].offset;
-        // (1) Forward V^T along x and y; the data ends in b1 with shape [n0, n1, ishape2].
+        // (1) V^T along x and y, into the z-lines' rows [n0, n1, ishape2]: straight into
+        // `spec` when the input has every z-plane and nothing is to be added.
+        let zin_full = ishape[2] == full[2];
+        let direct = zin_full && !add;
         let mid = [full[0], full[1], ishape[2]];
         let (order, f1) = best_order2(ishape, mid);
         {
             let mut shape = ishape;
             let d = order[0];
             let a = ax[d].vt.as_ref().submatrix(0, ilo[d], full[d], ishape[d]);
-            apply_axis(a, d, &rhs[in_off..in_off + ilen], shape, 1, b0, false, par);
+            apply_axis(a, d, &rhs[in_off..in_off + ilen], shape, 1, t0, false, par);
             shape[d] = full[d];
             let d = order[1];
             let a = ax[d].vt.as_ref().submatrix(0, ilo[d], full[d], ishape[d]);
-            apply_axis(a, d, b0, shape, 1, b1, false, par);
+            let dst: &mut [f64] = if direct { spec } else { t1 };
+            apply_axis(a, d, t0, shape, 1, dst, false, par);
         }
-        // (2) Embed the z-range into full lines (b1 -> b0 if restricted).
-        let zin_full = ishape[2] == full[2];
-        let zout_full = oshape[2] == full[2];
-        if !zin_full {
-            b0[..nfull].fill(0.0);
-            b0[ilo[2] * plane..(ilo[2] + ishape[2]) * plane]
-                .copy_from_slice(&b1[..plane * ishape[2]]);
-        }
-        // (3) Tridiagonal line solves along z.
+        // (2) Embed the z-range into full lines, (3) solve them along z, then add.
         let z = ZLines {
             coef,
             lx: &ax[0].lambda,
             ly: &ax[1].lambda,
             az: &ax[2],
         };
-        {
-            let lines = if zin_full {
-                &mut b1[..nfull]
-            } else {
-                &mut b0[..nfull]
-            };
-            line_solves(&z, full, lines, self.pivots(coef, c));
-        }
-        let line_flops = 16.0 * nfull as f64;
-        // (4) Restrict the z-range to the output (into b2), then V along y, x.
-        let zr = olo[2] * plane..(olo[2] + oshape[2]) * plane;
-        let (src, tmp): (&[f64], &mut [f64]) = match (zin_full, zout_full) {
-            (true, true) => (&b1[..nfull], &mut b0[..]),
-            (false, true) => (&b0[..nfull], &mut b1[..]),
-            (true, false) => {
-                b2[..zr.len()].copy_from_slice(&b1[zr.clone()]);
-                (&b2[..zr.len()], &mut b0[..])
-            }
-            (false, false) => {
-                b2[..zr.len()].copy_from_slice(&b0[zr.clone()]);
-                (&b2[..zr.len()], &mut b1[..])
-            }
+        let zr = ilo[2] * plane..(ilo[2] + ishape[2]) * plane;
+        let embed = |dst: &mut [f64], src: &[f64]| {
+            dst[..zr.start].fill(0.0);
+            dst[zr.end..].fill(0.0);
+            dst[zr.clone()].copy_from_slice(&src[..zr.len()]);
         };
-        let (order2, f2) = best_order2([full[0], full[1], oshape[2]], oshape);
+        let pivots = self.pivots(coef, c);
+        if add {
+            let lines: &mut [f64] = if zin_full {
+                &mut t1[..nfull]
+            } else {
+                embed(&mut t0[..nfull], t1);
+                &mut t0[..nfull]
+            };
+            line_solves(&z, full, lines, pivots);
+            add_assign(spec, lines);
+        } else {
+            if !direct {
+                embed(spec, t1);
+            }
+            line_solves(&z, full, spec, pivots);
+        }
+        Ok(f1 + 16.0 * nfull as f64)
+    }
+
+    /// Inverse half of component `c`: `out`'s block of layout `out_l` becomes
+    /// `R_out V_x V_y spec` (`spec` as [`FdmSolver::forward_component`] leaves it; `t`:
+    /// scratch of a component's length). Returns the flops.
+    fn inverse_component(
+        &self,
+        c: usize,
+        spec: &[f64],
+        out_l: &Layout,
+        out: &mut [f64],
+        t: &mut [f64],
+    ) -> Result<f64, SolverError> {
+        let par = self.par();
+        let (olo, oshape) = self.ranges(out_l, c)?;
+        let full = self.layout.blocks[c].shape;
+        let ax = &self.axes[c];
+        let plane = full[0] * full[1];
+        check_len("spectral component", plane * full[2], spec.len())?;
+        let olen = oshape[0] * oshape[1] * oshape[2];
+        let out_off = out_l.blocks[c].offset;
+        // The output's z-planes are contiguous in `spec` (z slowest).
+        let src = &spec[olo[2] * plane..(olo[2] + oshape[2]) * plane];
+        let (order, f2) = best_order2([full[0], full[1], oshape[2]], oshape);
         let mut shape = [full[0], full[1], oshape[2]];
-        let d = order2[0];
+        let d = order[0];
         let a = ax[d].v.as_ref().submatrix(olo[d], 0, oshape[d], full[d]);
-        apply_axis(a, d, src, shape, 1, tmp, false, par);
+        apply_axis(a, d, src, shape, 1, t, false, par);
         shape[d] = oshape[d];
-        let d = order2[1];
+        let d = order[1];
         let a = ax[d].v.as_ref().submatrix(olo[d], 0, oshape[d], full[d]);
         apply_axis(
             a,
             d,
-            tmp,
+            t,
             shape,
             1,
             &mut out[out_off..out_off + olen],
             false,
             par,
         );
-        Ok(f1 + f2 + line_flops)
+        Ok(f2)
     }
 
     /// Component `c` of a batch of `m > 1` right-hand sides whose input and output share
@@ -1356,6 +1420,72 @@ impl FdmSolver {
             out[s..s + olen].copy_from_slice(&b1[r * olen..(r + 1) * olen]);
         }
         Ok(flops)
+    }
+
+    /// The forward half of a solve of one right-hand side of layout `in_l` (zero
+    /// outside it): `spec` becomes, or with `add` gains, `L^-1 V_y^T V_x^T R_in^T rhs`,
+    /// the solution in the eigenbasis of the x and y transforms (`spec` has the length
+    /// of [`FdmSolver::layout`], component `c` at its block's offset, x fastest).
+    /// [`FdmSolver::inverse`] completes the solve: forward then inverse computes what
+    /// [`FdmSolver::solve_blocks`] does, in the same operations. Corrections known in
+    /// the spectral form are added before one inverse instead of solved and added
+    /// after. Does not allocate for a prepared operator.
+    pub fn forward(
+        &self,
+        coef: KCoef,
+        in_l: &Layout,
+        rhs: &[f64],
+        spec: &mut [f64],
+        add: bool,
+        work: &mut FdmWorkspace,
+    ) -> Result<SolveInfo, SolverError> {
+        check_len("solve right-hand side", in_l.len, rhs.len())?;
+        check_len("spectral vector", self.layout.len, spec.len())?;
+        check_coef(coef)?;
+        let [b0, b1, _] = &mut work.buf;
+        let mut flops = 0.0;
+        for c in 0..3 {
+            let blk = &self.layout.blocks[c];
+            let n = blk.len();
+            require(
+                b0.len().min(b1.len()) >= n,
+                "workspace length",
+                b0.len().min(b1.len()) as f64,
+                "smaller than a component",
+            )?;
+            let sc = &mut spec[blk.offset..blk.offset + n];
+            flops += self.forward_component(coef, c, in_l, rhs, sc, add, b0, b1)?;
+        }
+        Ok(SolveInfo { flops, rhs: 1 })
+    }
+
+    /// The inverse half of a solve: `out = R_out V_x V_y spec` on the layout `out_l`
+    /// (`spec` as [`FdmSolver::forward`] leaves it). A small `out_l` (the body's box)
+    /// costs a small part of the whole.
+    pub fn inverse(
+        &self,
+        spec: &[f64],
+        out_l: &Layout,
+        out: &mut [f64],
+        work: &mut FdmWorkspace,
+    ) -> Result<SolveInfo, SolverError> {
+        check_len("spectral vector", self.layout.len, spec.len())?;
+        check_len("solve output", out_l.len, out.len())?;
+        let t = &mut work.buf[0];
+        let mut flops = 0.0;
+        for c in 0..3 {
+            let blk = &self.layout.blocks[c];
+            let n = blk.len();
+            require(
+                t.len() >= n,
+                "workspace length",
+                t.len() as f64,
+                "smaller than a component",
+            )?;
+            let sc = &spec[blk.offset..blk.offset + n];
+            flops += self.inverse_component(c, sc, out_l, out, t)?;
+        }
+        Ok(SolveInfo { flops, rhs: 1 })
     }
 
     /// `out = K(a, b)^-1 rhs` on all interior edges (one right-hand side).

@@ -1217,9 +1217,9 @@ impl ImmersedBoundary {
         &self.f
     }
 
-    /// `u = E C s + u_inf` at the points, `s` on all interior edges.
-    fn slip_velocity(&mut self, ops: &Operators, s: &[f64], u_inf: [f64; 3]) {
-        self.edges.gather(&mut self.box_s, &ops.edges, s);
+    /// `u = E C s + u_inf` at the points (into `u`), from the box values of `s` held
+    /// in `box_s`.
+    fn slip_from_box(&mut self, ops: &Operators, u_inf: [f64; 3]) {
         ops.curl_blocks(&self.edges, &self.box_s, &self.faces, &mut self.box_q);
         self.interp.interpolate(&self.box_q, &mut self.u);
         let np = self.interp.n_points();
@@ -1236,32 +1236,34 @@ impl ForcingSystem for ImmersedBoundary {
                 what: "no immersed-boundary system for this stage operator",
             });
         };
-        // u* and the slip right-hand side U_b - u* (U_b = 0).
-        self.slip_velocity(c.ops, c.s, c.u_inf);
+        // u* from the box values of s*, and the slip right-hand side U_b - u* (U_b = 0).
+        c.fdm
+            .inverse(c.s_hat, &self.edges, &mut self.box_s, c.work)?;
+        self.slip_from_box(c.ops, c.u_inf);
         self.u.iter_mut().for_each(|v| *v = -*v);
         self.systems[idx].1.solve_forces(&self.u, &mut self.f);
-        // s += K^-1 C^T H f.
+        // s += K^-1 C^T H f, added to the spectral form of s*.
         self.interp.spread(&self.f, &mut self.box_q);
         c.ops
             .curl_t_blocks(&self.faces, &self.box_q, &self.edges, &mut self.box_s);
         match self.correction_solve {
             CorrectionSolve::FromBox => {
                 c.fdm
-                    .solve_from_box(c.coef, &self.edges, &self.box_s, c.scratch, c.work)?;
+                    .forward(c.coef, &self.edges, &self.box_s, c.s_hat, true, c.work)?;
             }
             CorrectionSolve::Full => {
                 // Entries outside the box stay zero from construction.
                 for (&gi, &v) in self.box_to_interior.iter().zip(&self.box_s) {
                     self.full_rhs[gi] = v;
                 }
-                c.fdm.solve(c.coef, &self.full_rhs, c.scratch, c.work)?;
+                c.fdm
+                    .forward(c.coef, &c.fdm.layout, &self.full_rhs, c.s_hat, true, c.work)?;
             }
         }
-        c.s.par_iter_mut()
-            .zip(c.scratch.par_iter())
-            .for_each(|(a, b)| *a += b);
-        // Post-condition check and force bookkeeping.
-        self.slip_velocity(c.ops, c.s, c.u_inf);
+        // Post-condition check: the slip of the corrected s.
+        c.fdm
+            .inverse(c.s_hat, &self.edges, &mut self.box_s, c.work)?;
+        self.slip_from_box(c.ops, c.u_inf);
         self.last_slip = self.u.iter().fold(0.0, |m, v| m.max(v.abs()));
         if c.stage == 0 {
             self.f_step.iter_mut().for_each(|v| *v = 0.0);

@@ -38,7 +38,7 @@
 #![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
 
 use crate::error::{check_len, require, SolverError};
-use crate::fdm::{FdmParams, FdmSolver, FdmWorkspace, KCoef, SolveInfo};
+use crate::fdm::{FdmParams, FdmSolver, FdmWorkspace, KCoef};
 use crate::fluid::{self, BodyForce, ConvectionWork, Fringe};
 use crate::grid::Grid;
 use crate::operators::{Operators, Weight};
@@ -63,19 +63,19 @@ pub struct Correction<'a> {
     pub dt: f64,
     /// `u_inf` at `time` (the velocity is `C s + u_inf`).
     pub u_inf: [f64; 3],
-    /// On entry `s*`; on return the corrected stream function (interior edges).
-    pub s: &'a mut [f64],
+    /// On entry `s*` in the spectral form of [`FdmSolver::forward`]; on return the
+    /// corrected stream function in that form (the stage's inverse transforms follow).
+    /// [`FdmSolver::inverse`] gives its values on any layout (the body's box).
+    pub s_hat: &'a mut [f64],
     /// A workspace for single-right-hand-side solves with `fdm`.
     pub work: &'a mut FdmWorkspace,
-    /// Interior-edge scratch (free for the forcing system to use).
-    pub scratch: &'a mut [f64],
 }
 
 /// An implicit forcing that corrects the intermediate stream function of every
-/// stage (the immersed boundary). Post-condition of `correct`: `s` is the stage's
-/// final stream function. Whatever it adds, `D C s = 0` keeps the velocity
-/// divergence-free; adding only elements of the range of `K^-1 C^T` also keeps `s`
-/// in the Coulomb gauge.
+/// stage (the immersed boundary). Post-condition of `correct`: `s_hat` is the
+/// spectral form of the stage's final stream function. Whatever it adds, `D C s = 0`
+/// keeps the velocity divergence-free; adding only elements of the range of
+/// `K^-1 C^T` also keeps `s` in the Coulomb gauge.
 pub trait ForcingSystem: Send {
     fn correct(&mut self, c: Correction<'_>) -> Result<(), SolverError>;
 }
@@ -136,7 +136,8 @@ pub struct Simulation {
     omega: Vec<f64>,
     w: Vec<f64>,
     rhs: Vec<f64>,
-    scratch: Vec<f64>,
+    /// A stage's stream function in the spectral form of [`FdmSolver::forward`].
+    s_hat: Vec<f64>,
     conv: ConvectionWork,
     work: FdmWorkspace,
     cells: Vec<f64>,
@@ -197,7 +198,7 @@ impl Simulation {
             omega: vec![0.0; ne],
             w: vec![0.0; ne],
             rhs: vec![0.0; ne],
-            scratch: vec![0.0; ne],
+            s_hat: vec![0.0; ne],
             conv,
             work,
             cells,
@@ -506,19 +507,18 @@ impl Simulation {
                     });
                 }
             }
-            // (b) s* = K^-1 rhs.
+            // (b) s* = K^-1 rhs, held in the spectral form until the forcing has
+            // corrected it.
             let coef = KCoef::implicit_stage(dt, self.params.nu, st.beta);
-            let si: SolveInfo = self
-                .fdm
-                .solve(coef, &self.rhs, &mut self.s, &mut self.work)
-                .map_err(|e| match e {
-                    SolverError::NonFinite { field, .. } => SolverError::NonFinite {
-                        field,
-                        step: self.step,
-                        time: tk,
-                    },
-                    e => e,
-                })?;
+            let layout = self.fdm.layout;
+            let si = self.fdm.forward(
+                coef,
+                &layout,
+                &self.rhs,
+                &mut self.s_hat,
+                false,
+                &mut self.work,
+            )?;
             info.solve_flops += si.flops;
             // (c) implicit forcing (immersed boundary).
             let t_end = t0 + Scheme::stage_times(stages, k + 1) * dt;
@@ -533,12 +533,16 @@ impl Simulation {
                     time: t_end,
                     dt,
                     u_inf: self.params.free_stream.velocity(t_end),
-                    s: &mut self.s,
+                    s_hat: &mut self.s_hat,
                     work: &mut self.work,
-                    scratch: &mut self.scratch,
                 })?;
             }
-            // (d) history.
+            // (d) s = V s_hat.
+            let si = self
+                .fdm
+                .inverse(&self.s_hat, &layout, &mut self.s, &mut self.work)?;
+            info.solve_flops += si.flops;
+            // (e) history.
             std::mem::swap(&mut self.n_cur, &mut self.n_prev);
         }
         self.has_prev = true;

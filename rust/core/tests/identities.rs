@@ -245,6 +245,65 @@ fn fdm_inverts_the_assembled_operator() {
     }
 }
 
+/// The two halves of a solve ([`FdmSolver::forward`], [`FdmSolver::inverse`]) give the
+/// solve itself, bit for bit; the inverse onto a box gives the solution's restriction;
+/// a box right-hand side added in the spectral form gives the sum of the two solutions.
+#[test]
+fn spectral_halves_compose_to_the_solve() {
+    let grid = random_grid(37, [12, 10, 11]);
+    let ops = Operators::new(&grid);
+    let coefs = [
+        KCoef::implicit_stage(0.02, 0.01, 0.5),
+        KCoef::implicit_stage(0.3, 0.1, 1.0 / 6.0),
+        KCoef::poisson(),
+    ];
+    let fdm = FdmSolver::new(&ops, FdmParams::default()).unwrap();
+    let mut prepared = FdmSolver::new(&ops, FdmParams::default()).unwrap();
+    prepared.prepare(&coefs);
+    let boxes = [([3, 2, 4], [8, 6, 9]), ([1, 1, 1], [11, 9, 5])];
+    let diff = |a: &[f64], b: &[f64]| {
+        max_abs(&a.iter().zip(b).map(|(x, y)| x - y).collect::<Vec<_>>()) / max_abs(a)
+    };
+    let mut worst: f64 = 0.0;
+    for (lo, hi) in boxes {
+        let bx = CellBox::new(&grid, lo, hi).unwrap();
+        let el = Layout::box_edges(&bx);
+        for coef in coefs {
+            for fdm in [&fdm, &prepared] {
+                let mut rng = Rng(5);
+                let rhs = rng.vec(ops.edges.len);
+                let rb = rng.vec(el.len);
+                let mut work = FdmWorkspace::new(fdm, 1);
+                let mut sol = vec![0.0; ops.edges.len];
+                fdm.solve(coef, &rhs, &mut sol, &mut work).unwrap();
+                let mut spec = vec![0.0; ops.edges.len];
+                fdm.forward(coef, &ops.edges, &rhs, &mut spec, false, &mut work)
+                    .unwrap();
+                let mut halves = vec![0.0; ops.edges.len];
+                fdm.inverse(&spec, &ops.edges, &mut halves, &mut work)
+                    .unwrap();
+                assert_eq!(sol, halves, "forward + inverse is the solve");
+                let mut on_box = vec![0.0; el.len];
+                fdm.inverse(&spec, &el, &mut on_box, &mut work).unwrap();
+                let mut restricted = vec![0.0; el.len];
+                el.gather(&mut restricted, &ops.edges, &sol);
+                worst = worst.max(diff(&restricted, &on_box));
+                let mut from_box = vec![0.0; ops.edges.len];
+                fdm.solve_from_box(coef, &el, &rb, &mut from_box, &mut work)
+                    .unwrap();
+                fdm.forward(coef, &el, &rb, &mut spec, true, &mut work)
+                    .unwrap();
+                fdm.inverse(&spec, &ops.edges, &mut halves, &mut work)
+                    .unwrap();
+                let sum: Vec<f64> = sol.iter().zip(&from_box).map(|(a, b)| a + b).collect();
+                worst = worst.max(diff(&sum, &halves));
+            }
+        }
+    }
+    println!("spectral halves vs solves: {worst:.2e}");
+    assert!(worst < 1e-13);
+}
+
 #[test]
 fn restricted_and_batched_solves_match_the_full_solve() {
     let grid = random_grid(31, [12, 10, 11]);

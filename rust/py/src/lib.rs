@@ -490,8 +490,8 @@ impl PlateSimulation {
 }
 
 /// This machine's limits, measured now on the solver's pool: `dgemm_flops` (an order-
-/// `dgemm_n` product with faer, best of 3), `copy_bytes_per_s` (a parallel copy of
-/// `copy_mb` MiB, bytes read + written, best of 3), the vector instruction set of the
+/// `dgemm_n` product with faer, best of 10), `copy_bytes_per_s` (a parallel copy of
+/// `copy_mb` MiB, bytes read + written, best of 10), the vector instruction set of the
 /// solver's own loops (`simd`) and the pool's `threads`.
 #[pyfunction]
 #[pyo3(signature = (dgemm_n = 1536, copy_mb = 256))]
@@ -502,8 +502,8 @@ fn machine_probe<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let (g, c, t) = solve(py, || {
         (
-            spanbo_core::probe::dgemm_rate(dgemm_n, 3),
-            spanbo_core::probe::copy_rate(copy_mb, 3),
+            spanbo_core::probe::dgemm_rate(dgemm_n, 10),
+            spanbo_core::probe::copy_rate(copy_mb, 10),
             rayon::current_num_threads(),
         )
     });
