@@ -325,8 +325,59 @@ fn max_nan(x: f64, y: f64) -> f64 {
     0.5 * (x + y + (x - y).abs())
 }
 
+crate::wide! {
+    /// The largest `max(|u0_i|, |u0_i+1|) ih0_i + max(|b0_i|, |b1_i|) cy
+    /// + max(|c0_i|, |c1_i|) cz` over a row of `ih0.len()` cells (from 0), NaN if any
+    /// term is NaN.
+    fn cfl_row(
+        u0: &[f64],
+        ih0: &[f64],
+        b0: &[f64],
+        b1: &[f64],
+        cy: f64,
+        c0: &[f64],
+        c1: &[f64],
+        cz: f64,
+    ) -> f64 {
+        const L: usize = 8;
+        let n = ih0.len();
+        let (u0, b0, b1, c0, c1) = (&u0[..n + 1], &b0[..n], &b1[..n], &c0[..n], &c1[..n]);
+        let cell = |i: usize| {
+            max_nan(u0[i].abs(), u0[i + 1].abs()) * ih0[i]
+                + max_nan(b0[i].abs(), b1[i].abs()) * cy
+                + max_nan(c0[i].abs(), c1[i].abs()) * cz
+        };
+        let mut m = [0.0f64; L];
+        let mut nan = [false; L];
+        let mut i = 0;
+        while i + L <= n {
+            for l in 0..L {
+                let v = cell(i + l);
+                m[l] = if v > m[l] { v } else { m[l] };
+                nan[l] |= v.is_nan();
+            }
+            i += L;
+        }
+        let (mut best, mut any_nan) = (0.0f64, false);
+        for l in 0..L {
+            best = best.max(m[l]);
+            any_nan |= nan[l];
+        }
+        for i in i..n {
+            let v = cell(i);
+            best = if v > best { v } else { best };
+            any_nan |= v.is_nan();
+        }
+        if any_nan {
+            f64::NAN
+        } else {
+            best
+        }
+    }
+}
+
 /// The CFL number `dt * max over cells of sum_c max(|u_c|) / h_c` (the larger of a
-/// cell's two face velocities per axis).
+/// cell's two face velocities per axis); NaN if a velocity is.
 pub fn cfl_number(ops: &Operators, u: &[f64], dt: f64) -> f64 {
     let n = ops.n;
     let fl = &ops.faces;
@@ -337,42 +388,36 @@ pub fn cfl_number(ops: &Operators, u: &[f64], dt: f64) -> f64 {
         ops.weight(Weight::InvH, 1),
         ops.weight(Weight::InvH, 2),
     ];
+    let nan_max = |a: f64, b: f64| {
+        if a.is_nan() || b.is_nan() {
+            f64::NAN
+        } else {
+            a.max(b)
+        }
+    };
     let m = (0..n[2])
         .into_par_iter()
         .map(|k| {
-            let mut m = 0.0f64;
-            for j in 0..n[1] {
+            (0..n[1]).fold(0.0f64, |m, j| {
                 let r0 = s0[0] * (j + s0[1] * k);
                 let r1 = s1[0] * (j + s1[1] * k);
                 let r1p = s1[0] * (j + 1 + s1[1] * k);
                 let r2 = s2[0] * (j + s2[1] * k);
                 let r2p = s2[0] * (j + s2[1] * (k + 1));
-                let cy = ih[1][j];
-                let cz = ih[2][k];
-                for i in 0..n[0] {
-                    let a = max_nan(u0[r0 + i].abs(), u0[r0 + i + 1].abs()) * ih[0][i];
-                    let b = max_nan(u1[r1 + i].abs(), u1[r1p + i].abs()) * cy;
-                    let c = max_nan(u2[r2 + i].abs(), u2[r2p + i].abs()) * cz;
-                    let v = a + b + c;
-                    // NaN compares false: propagate it explicitly.
-                    if v.is_nan() {
-                        return f64::NAN;
-                    }
-                    m = m.max(v);
-                }
-            }
-            m
+                let v = cfl_row(
+                    &u0[r0..],
+                    &ih[0][..n[0]],
+                    &u1[r1..],
+                    &u1[r1p..],
+                    ih[1][j],
+                    &u2[r2..],
+                    &u2[r2p..],
+                    ih[2][k],
+                );
+                nan_max(m, v)
+            })
         })
-        .reduce(
-            || 0.0,
-            |a, b| {
-                if a.is_nan() || b.is_nan() {
-                    f64::NAN
-                } else {
-                    a.max(b)
-                }
-            },
-        );
+        .reduce(|| 0.0, nan_max);
     m * dt
 }
 

@@ -517,3 +517,50 @@ fn cfl_number_of_a_uniform_flow() {
     u[7] = f64::NAN;
     assert!(cfl_number(&ops, &u, dt).is_nan());
 }
+
+/// The CFL number of a random velocity on a stretched grid (rows longer and shorter
+/// than a vector block) is the cell-by-cell maximum, exactly; a NaN anywhere gives NaN
+/// and an infinite velocity an infinite number.
+#[test]
+fn cfl_number_is_the_cellwise_maximum() {
+    use spanbo_core::fluid::cfl_number;
+    for n in [[3, 4, 5], [13, 6, 4], [21, 5, 3]] {
+        let grid = random_grid(11 + n[0] as u64, n);
+        let ops = Operators::new(&grid);
+        let mut rng = Rng(3);
+        let u = rng.vec(ops.faces.len);
+        let dt = 0.02;
+        let fl = &ops.faces;
+        let mut expect: f64 = 0.0;
+        for k in 0..n[2] {
+            for j in 0..n[1] {
+                for i in 0..n[0] {
+                    let mut v = 0.0;
+                    for (c, g) in [[1, 0, 0], [0, 1, 0], [0, 0, 1]].iter().enumerate() {
+                        let b = fl.blocks[c];
+                        let at = |i: usize, j: usize, k: usize| {
+                            u[b.offset + i + b.shape[0] * (j + b.shape[1] * k)]
+                        };
+                        let (a0, a1) = (at(i, j, k), at(i + g[0], j + g[1], k + g[2]));
+                        let m = 0.5 * (a0.abs() + a1.abs() + (a0.abs() - a1.abs()).abs());
+                        let h =
+                            grid.axes[c].nodes[[i, j, k][c] + 1] - grid.axes[c].nodes[[i, j, k][c]];
+                        v += m * (1.0 / h);
+                    }
+                    expect = expect.max(v);
+                }
+            }
+        }
+        let got = cfl_number(&ops, &u, dt);
+        assert!(
+            (got - expect * dt).abs() <= 1e-15 * got,
+            "{got} vs {}",
+            expect * dt
+        );
+        let mut bad = u.clone();
+        bad[ops.faces.len / 2] = f64::NAN;
+        assert!(cfl_number(&ops, &bad, dt).is_nan());
+        bad[ops.faces.len / 2] = f64::INFINITY;
+        assert_eq!(cfl_number(&ops, &bad, dt), f64::INFINITY);
+    }
+}
