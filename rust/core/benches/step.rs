@@ -8,7 +8,7 @@
 
 use spanbo_core::fdm::{FdmWorkspace, KCoef};
 use spanbo_core::operators::{CellBox, Layout};
-use spanbo_core::params::{DomainParams, FluidParams, FreeStream, FringeParams, Resolution};
+use spanbo_core::params::{DomainParams, FluidParams, FringeParams, Motion, Resolution};
 use spanbo_core::simulation::Simulation;
 use std::time::Instant;
 
@@ -54,7 +54,7 @@ fn run() {
     let params = FluidParams {
         nu: 1.0 / 300.0,
         dt: 0.01 * res.h() / 0.04,
-        free_stream: FreeStream {
+        motion: Motion {
             speed: 1.0,
             amplitude: 1.0,
             k: 0.49,

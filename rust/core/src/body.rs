@@ -1,5 +1,15 @@
-//! The immersed body: a zero-thickness flat plate sampled by Lagrangian points.
+//! The immersed body: Lagrangian points with surface weights, built by a shape's
+//! constructor.
 //!
+//! A [`Body`] is what the immersed boundary needs and nothing more: the points, their
+//! surface weights, the spacing between neighbouring points along the surface, and the
+//! box that holds the shape. The force system, the interpolation and the forces see
+//! only these, so a second body shape is one more constructor beside
+//! [`Body::flat_plate`].
+//!
+//! # The flat plate
+//!
+//! A zero-thickness rectangle of chord `c` and span `b` (any aspect ratio `b / c`).
 //! Geometry (plate frame, dimensionless by the chord):
 //! * the leading edge is the segment `x = y = 0`, `z in [-span/2, span/2]` (the plate is
 //!   centred at the origin in span) when `leading_edge = [0, 0, 0]`;
@@ -112,18 +122,17 @@ impl std::error::Error for BodyError {}
 /// A body sampled by Lagrangian points with surface weights.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Body {
-    /// The plate this body samples.
-    pub plate: PlateParams,
-    /// Points along the chord.
-    pub n_chord: usize,
-    /// Points along the span.
-    pub n_span: usize,
-    /// Point positions, index `l = i + n_chord * j`.
+    /// Point positions.
     pub points: Vec<[f64; 3]>,
-    /// Surface weight `dA_l` of each point (sums to the plate area).
+    /// Surface weight `dA_l` of each point (sums to the body's area).
     pub area_weights: Vec<f64>,
     /// Point spacing asked for (the nominal grid spacing `h`).
     pub h: f64,
+    /// Distance between neighbouring points along each direction of the surface (the
+    /// interpolation checks them against the grid spacing).
+    pub spacings: Vec<f64>,
+    /// Axis-aligned box `(lo, hi)` holding the shape.
+    pub bounds: ([f64; 3], [f64; 3]),
 }
 
 impl Body {
@@ -168,12 +177,11 @@ impl Body {
             }
         }
         Ok(Body {
-            plate: *plate,
-            n_chord: nc,
-            n_span: ns,
             points,
             area_weights,
             h,
+            spacings: vec![dc, ds],
+            bounds: plate.bounding_box(),
         })
     }
 
@@ -182,17 +190,9 @@ impl Body {
         self.points.len()
     }
 
-    /// Sum of the surface weights (the plate area `c b`).
+    /// Sum of the surface weights (the body's area).
     pub fn area(&self) -> f64 {
         self.area_weights.iter().sum()
-    }
-
-    /// Spacing between neighbouring points along the chord and the span.
-    pub fn spacing(&self) -> (f64, f64) {
-        (
-            self.plate.chord / (self.n_chord - 1) as f64,
-            self.plate.span / (self.n_span - 1) as f64,
-        )
     }
 }
 
@@ -203,13 +203,13 @@ mod tests {
     #[test]
     fn study_plate_at_h004_has_26_by_51_points_and_area_2() {
         let b = Body::flat_plate(&PlateParams::default(), 0.04).unwrap();
-        assert_eq!((b.n_chord, b.n_span, b.n_points()), (26, 51, 1326));
+        assert_eq!(b.n_points(), 26 * 51);
         assert!((b.area() - 2.0).abs() < 1e-13);
-        let (dc, ds) = b.spacing();
+        let (dc, ds) = (b.spacings[0], b.spacings[1]);
         assert!((dc - 0.04).abs() < 1e-15 && (ds - 0.04).abs() < 1e-15);
         // Leading edge at x = y = 0, trailing edge at (cos a, -sin a).
         let a = 25f64.to_radians();
-        let te = b.points[b.n_chord - 1];
+        let te = b.points[25];
         assert!((te[0] - a.cos()).abs() < 1e-14 && (te[1] + a.sin()).abs() < 1e-14);
         assert!((b.points[0][2] + 1.0).abs() < 1e-15);
         assert!((b.points.last().unwrap()[2] - 1.0).abs() < 1e-15);
@@ -226,8 +226,28 @@ mod tests {
             assert!((lo[d] + hi[d]).abs() < 1e-15, "axis {d}: {lo:?} {hi:?}");
         }
         let b = Body::flat_plate(&p, 0.1).unwrap();
-        let mid = b.points[b.n_chord / 2 + b.n_chord * (b.n_span / 2)];
+        let (nc, ns) = (11, 21); // chord 1 and span 2 at h = 0.1
+        assert_eq!(b.n_points(), nc * ns);
+        let mid = b.points[nc / 2 + nc * (ns / 2)];
         assert!(mid.iter().all(|v| v.abs() < 1e-15), "{mid:?}");
+    }
+
+    #[test]
+    fn a_plate_of_another_aspect_ratio_has_its_area_and_bounds() {
+        let p = PlateParams {
+            span: 0.5,
+            ..PlateParams::with_alpha_deg(10.0)
+        };
+        let b = Body::flat_plate(&p, 0.05).unwrap();
+        assert_eq!(b.n_points(), 21 * 11);
+        assert!((b.area() - 0.5).abs() < 1e-14);
+        let (lo, hi) = b.bounds;
+        for x in &b.points {
+            for d in 0..3 {
+                assert!(x[d] >= lo[d] - 1e-15 && x[d] <= hi[d] + 1e-15);
+            }
+        }
+        assert_eq!((lo[2], hi[2]), (-0.25, 0.25));
     }
 
     #[test]

@@ -8,6 +8,11 @@
 //! The time step is chosen from the largest far-field speed of the whole design space
 //! (`design_amplitude_max`, `design_k_max`), not of the case alone, so that every
 //! evaluation of a campaign shares one `dt` and hence one factorised force system.
+//!
+//! [`LIMITS`] is the case's specification: every parameter's default, the interval the
+//! solver accepts, its unit and meaning. [`PlateCase::new`] takes its defaults from it
+//! and [`PlateCase::validate`] its limits; the Python side reads the same table through
+//! the binding (`spanbo._solver.case_spec()`), so a default or a limit is written once.
 
 use std::fmt;
 use std::sync::{Arc, Mutex};
@@ -16,8 +21,7 @@ use crate::body::{Body, BodyError, PlateParams};
 use crate::delta::Kernel;
 use crate::error::SolverError;
 use crate::forces::{
-    summarize, summarize_window, Averaging, ForceError, ForceRecord, ForceSummary, Motion,
-    Reference,
+    summarize, summarize_window, Averaging, ForceError, ForceRecord, ForceSummary, Reference,
 };
 use crate::grid::Grid;
 use crate::ib::{
@@ -25,12 +29,214 @@ use crate::ib::{
     ImmersedBoundaryParams,
 };
 use crate::operators::Operators;
-use crate::params::{cfl_dt, design_space_dt, DomainParams, FluidParams, FreeStream, Resolution};
+use crate::params::{cfl_dt, design_space_dt, DomainParams, FluidParams, Motion, Resolution};
 use crate::scheme::{Scheme, SchemeKind};
 use crate::simulation::{stage_coefs, FluidState, Simulation, StepInfo};
 
+/// One parameter of a plate case: its default and the values the solver accepts, the
+/// interval `[min, max]` (`(min, max]` when `min_open`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Limit {
+    /// The parameter's name, as the binding and the Python side spell it.
+    pub name: &'static str,
+    /// `None`: no default (the design point `A`, `k`; `h` and `t_end`, which follow from
+    /// the resolution and the averaging rule).
+    pub default: Option<f64>,
+    pub min: f64,
+    pub max: f64,
+    pub min_open: bool,
+    /// Whole numbers only.
+    pub integer: bool,
+    pub unit: &'static str,
+    pub doc: &'static str,
+}
+
+impl Limit {
+    /// The default (for parameters that have one).
+    pub fn default_value(&self) -> f64 {
+        self.default
+            .unwrap_or_else(|| panic!("{} has no default", self.name))
+    }
+
+    /// True when the solver accepts `v`.
+    pub fn contains(&self, v: f64) -> bool {
+        let above = if self.min_open {
+            v > self.min
+        } else {
+            v >= self.min
+        };
+        above && v <= self.max && (!self.integer || v.fract() == 0.0)
+    }
+
+    /// The rule as a sentence: `must be in [0, 45] degrees`, `must be >= 0`.
+    pub fn rule(&self) -> String {
+        let unit = if self.unit.is_empty() {
+            String::new()
+        } else {
+            format!(" {}", self.unit)
+        };
+        let open = if self.min_open { "(" } else { "[" };
+        if self.max.is_infinite() {
+            let op = if self.min_open { ">" } else { ">=" };
+            format!("must be {op} {}{unit}", self.min)
+        } else {
+            format!("must be in {open}{}, {}]{unit}", self.min, self.max)
+        }
+    }
+
+    /// `Ok` when the solver accepts `v`, else the error naming this parameter.
+    pub fn check(&self, v: f64) -> Result<(), CaseError> {
+        if self.contains(v) {
+            Ok(())
+        } else {
+            Err(CaseError::BadCase {
+                name: self.name,
+                value: v,
+                rule: self.rule(),
+            })
+        }
+    }
+}
+
+const fn limit(
+    name: &'static str,
+    default: Option<f64>,
+    min: f64,
+    max: f64,
+    unit: &'static str,
+    doc: &'static str,
+) -> Limit {
+    Limit {
+        name,
+        default,
+        min,
+        max,
+        min_open: false,
+        integer: false,
+        unit,
+        doc,
+    }
+}
+
+/// Spanwise amplitude: `z_c = A sin 2kt`.
+pub const AMPLITUDE: Limit = limit(
+    "A",
+    None,
+    0.0,
+    4.0,
+    "chords",
+    "spanwise amplitude A, z_c = A sin 2kt",
+);
+/// Reduced frequency.
+pub const K: Limit = limit("k", None, 0.0, 4.0, "", "reduced frequency k = pi f c / U");
+/// The largest amplitude of the design space the time step covers.
+pub const DESIGN_A_MAX: Limit = limit(
+    "design_a_max",
+    Some(1.0),
+    0.0,
+    4.0,
+    "chords",
+    "largest A of the design space the time step covers",
+);
+/// The largest reduced frequency of the design space the time step covers.
+pub const DESIGN_K_MAX: Limit = limit(
+    "design_k_max",
+    Some(1.0),
+    0.0,
+    4.0,
+    "",
+    "largest k of the design space the time step covers",
+);
+/// Angle of attack.
+pub const AOA: Limit = limit("aoa", Some(25.0), 0.0, 45.0, "degrees", "angle of attack");
+/// Reynolds number `U c / nu`.
+pub const RE: Limit = Limit {
+    min_open: true,
+    ..limit(
+        "re",
+        Some(300.0),
+        0.0,
+        5000.0,
+        "",
+        "Reynolds number U c / nu",
+    )
+};
 /// The coarsest uniform spacing the plate accepts: ten cells per chord.
-pub const H_MAX: f64 = 0.1;
+pub const H: Limit = Limit {
+    min_open: true,
+    ..limit(
+        "h",
+        None,
+        0.0,
+        0.1,
+        "chords",
+        "uniform grid spacing around the plate (default: the resolution preset's)",
+    )
+};
+/// Start-up transient left out of the means.
+pub const T_SKIP: Limit = limit(
+    "t_skip",
+    Some(10.0),
+    0.0,
+    f64::INFINITY,
+    "time units",
+    "start-up transient left out of the means",
+);
+/// Whole periods averaged over.
+pub const PERIODS: Limit = Limit {
+    integer: true,
+    ..limit(
+        "periods",
+        Some(0.0),
+        0.0,
+        f64::INFINITY,
+        "",
+        "whole periods averaged over; 0 = two when they fit in the window, else one",
+    )
+};
+/// The averaging window of a stationary plate, and the longest whole-period window.
+pub const WINDOW: Limit = Limit {
+    min_open: true,
+    ..limit(
+        "window",
+        Some(30.0),
+        0.0,
+        f64::INFINITY,
+        "time units",
+        "averaging window of a stationary plate; periods longer than it are not whole-period averaged",
+    )
+};
+/// The end time.
+pub const T_END: Limit = Limit {
+    min_open: true,
+    ..limit(
+        "t_end",
+        None,
+        0.0,
+        f64::INFINITY,
+        "time units",
+        "end time (default: t_skip plus the averaging window); must exceed t_skip",
+    )
+};
+
+/// The case's specification: every parameter a caller may set, with its default and
+/// limits (the resolution presets are [`Resolution::ALL`], the default [`RESOLUTION`]).
+pub const LIMITS: [Limit; 11] = [
+    AMPLITUDE,
+    K,
+    AOA,
+    RE,
+    DESIGN_A_MAX,
+    DESIGN_K_MAX,
+    H,
+    T_SKIP,
+    PERIODS,
+    WINDOW,
+    T_END,
+];
+
+/// The default resolution preset.
+pub const RESOLUTION: Resolution = Resolution::Quick;
 
 /// A plate run.
 #[derive(Clone, Debug, PartialEq)]
@@ -70,70 +276,70 @@ pub struct PlateCase {
 }
 
 impl PlateCase {
-    /// The study's case (Re = 300, 25 deg) at a resolution preset.
+    /// The study's case (the defaults of [`LIMITS`]: Re = 300, 25 deg) at a resolution
+    /// preset.
     pub fn new(amplitude: f64, k: f64, resolution: Resolution) -> PlateCase {
         PlateCase {
             amplitude,
             k,
-            alpha_deg: 25.0,
-            re: 300.0,
+            alpha_deg: AOA.default_value(),
+            re: RE.default_value(),
             domain: DomainParams::preset(resolution),
             kernel: Kernel::default(),
             scheme: SchemeKind::Ab2Cn,
-            design_amplitude_max: 1.0,
-            design_k_max: 1.0,
+            design_amplitude_max: DESIGN_A_MAX.default_value(),
+            design_k_max: DESIGN_K_MAX.default_value(),
             cfl: 0.5,
             overspeed: 1.5,
             speed_floor: 3.0,
             cfl_max: 1.0,
-            t_skip: 10.0,
-            periods: 0,
-            window: 30.0,
+            t_skip: T_SKIP.default_value(),
+            periods: PERIODS.default_value() as usize,
+            window: WINDOW.default_value(),
             t_end: None,
         }
     }
 
-    /// The motion.
-    pub fn motion(&self) -> Motion {
-        Motion {
-            amplitude: self.amplitude,
-            k: self.k,
-        }
+    /// Sets the design space the time step covers to `[0, a_max] x [0, k_max]` (`None`:
+    /// the default box), widened to hold this case's own `A` and `k`.
+    pub fn cover_design(&mut self, a_max: Option<f64>, k_max: Option<f64>) {
+        let a = a_max.unwrap_or(DESIGN_A_MAX.default_value());
+        let k = k_max.unwrap_or(DESIGN_K_MAX.default_value());
+        self.design_amplitude_max = a.max(self.amplitude);
+        self.design_k_max = k.max(self.k);
     }
 
-    /// Rejects what the solver cannot run.
+    /// The motion: unit forward speed, `z_c = A sin 2kt`.
+    pub fn motion(&self) -> Motion {
+        Motion::new(self.amplitude, self.k)
+    }
+
+    /// Rejects what the solver cannot run: a parameter outside its [`Limit`], or the
+    /// design point outside the design space.
     pub fn validate(&self) -> Result<(), CaseError> {
-        let bad = |name: &'static str, value: f64, rule: &'static str| {
-            Err(CaseError::BadCase { name, value, rule })
+        let bad = |name: &'static str, value: f64, rule: &str| {
+            Err(CaseError::BadCase {
+                name,
+                value,
+                rule: rule.to_string(),
+            })
         };
-        if !(self.amplitude >= 0.0 && self.amplitude <= self.design_amplitude_max) {
+        if !(self.amplitude >= AMPLITUDE.min && self.amplitude <= self.design_amplitude_max) {
             return bad("A", self.amplitude, "must be in [0, design_amplitude_max]");
         }
-        if !(self.k >= 0.0 && self.k <= self.design_k_max) {
+        if !(self.k >= K.min && self.k <= self.design_k_max) {
             return bad("k", self.k, "must be in [0, design_k_max]");
         }
-        if !(self.design_amplitude_max.is_finite() && self.design_amplitude_max <= 4.0) {
-            return bad(
-                "design_amplitude_max",
-                self.design_amplitude_max,
-                "must be <= 4 chords",
+        DESIGN_A_MAX.check(self.design_amplitude_max)?;
+        DESIGN_K_MAX.check(self.design_k_max)?;
+        AOA.check(self.alpha_deg)?;
+        RE.check(self.re)?;
+        if !H.contains(self.domain.h) {
+            let rule = format!(
+                "too coarse for the body: at most {} (ten cells per chord)",
+                H.max
             );
-        }
-        if !(self.design_k_max.is_finite() && self.design_k_max <= 4.0) {
-            return bad("design_k_max", self.design_k_max, "must be <= 4");
-        }
-        if !(self.alpha_deg >= 0.0 && self.alpha_deg <= 45.0) {
-            return bad("aoa", self.alpha_deg, "must be in [0, 45] degrees");
-        }
-        if !(self.re > 0.0 && self.re <= 5000.0) {
-            return bad("re", self.re, "must be in (0, 5000]");
-        }
-        if !(self.domain.h > 0.0 && self.domain.h <= H_MAX) {
-            return bad(
-                "h",
-                self.domain.h,
-                "too coarse for the body: at most 0.1 (ten cells per chord)",
-            );
+            return bad("h", self.domain.h, &rule);
         }
         if !(self.cfl > 0.0 && self.cfl <= self.cfl_max) {
             return bad("cfl", self.cfl, "must be in (0, cfl_max]");
@@ -141,10 +347,11 @@ impl PlateCase {
         if !(1.0..).contains(&self.overspeed) {
             return bad("overspeed", self.overspeed, "must be >= 1");
         }
-        if !(self.t_skip >= 0.0 && self.window > 0.0) {
-            return bad("t_skip", self.t_skip, "t_skip >= 0 and window > 0 needed");
-        }
+        T_SKIP.check(self.t_skip)?;
+        WINDOW.check(self.window)?;
+        PERIODS.check(self.periods as f64)?;
         if let Some(t) = self.t_end {
+            T_END.check(t)?;
             if t.is_nan() || t <= self.t_skip {
                 return bad("t_end", t, "must exceed t_skip");
             }
@@ -199,11 +406,16 @@ impl PlateCase {
         PlateParams::with_alpha_deg(self.alpha_deg)
     }
 
+    /// The plate's Lagrangian points at the grid spacing.
+    pub fn body(&self) -> Result<Body, CaseError> {
+        Ok(Body::flat_plate(&self.plate(), self.domain.h)?)
+    }
+
     /// The grid: the domain with its uniform box grown to hold the plate and its
     /// delta-function support.
     pub fn grid(&self) -> Result<Grid, CaseError> {
         let mut dom = self.domain;
-        let (lo, hi) = required_uniform_box(&self.plate(), self.kernel, dom.h);
+        let (lo, hi) = required_uniform_box(&self.body()?, self.kernel);
         for d in 0..3 {
             dom.box_lo[d] = dom.box_lo[d].min(lo[d]);
             dom.box_hi[d] = dom.box_hi[d].max(hi[d]);
@@ -233,11 +445,7 @@ impl PlateCase {
         FluidParams {
             nu: 1.0 / self.re,
             dt,
-            free_stream: FreeStream {
-                speed: 1.0,
-                amplitude: self.amplitude,
-                k: self.k,
-            },
+            motion: self.motion(),
             fringe: Some(fringe),
             scheme: self.scheme,
             cfl_max: self.cfl_max,
@@ -252,7 +460,7 @@ pub enum CaseError {
     BadCase {
         name: &'static str,
         value: f64,
-        rule: &'static str,
+        rule: String,
     },
     Solver(SolverError),
     Ib(IbError),
@@ -353,7 +561,7 @@ impl PlateRun {
         let t0 = std::time::Instant::now();
         let grid = case.grid()?;
         let params = case.fluid_params(&grid);
-        let body = Body::flat_plate(&case.plate(), case.domain.h)?;
+        let body = case.body()?;
         let ops = Operators::new(&grid);
         let fdm = Simulation::solver(&ops, &params)?;
         let fluid_setup_s = t0.elapsed().as_secs_f64();
@@ -421,7 +629,7 @@ impl PlateRun {
         case.validate()?;
         let grid = case.grid()?;
         let params = case.fluid_params(&grid);
-        let body = Body::flat_plate(&case.plate(), case.domain.h)?;
+        let body = case.body()?;
         let coefs = stage_coefs(&Scheme::new(params.scheme), &params);
         Ok(ImmersedBoundary::keys(&grid, &body, case.kernel, &coefs))
     }

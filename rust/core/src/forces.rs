@@ -17,6 +17,8 @@
 //!   zero and the window has a fixed length. Integrals are trapezoidal over the samples,
 //!   with linear interpolation at window ends that fall between samples.
 
+use crate::params::Motion;
+
 /// The force of the fluid on the body, `-rho sum_l w_l f_l`, from component-major
 /// Lagrangian forces `f` (length `3 N`) and volume weights `weights` (length `N`).
 pub fn body_force(f: &[f64], weights: &[f64], rho: f64) -> [f64; 3] {
@@ -57,31 +59,6 @@ impl Default for Reference {
 pub fn coefficients(force: [f64; 3], r: &Reference) -> [f64; 3] {
     let q = 0.5 * r.rho * r.speed * r.speed * r.area;
     force.map(|v| v / q)
-}
-
-/// The spanwise motion `z_c(t) = A sin 2kt`.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Motion {
-    /// Amplitude `A` (chords).
-    pub amplitude: f64,
-    /// Reduced frequency `k`.
-    pub k: f64,
-}
-
-impl Motion {
-    /// The period `pi / k`, or `None` for a stationary plate (`A = 0` or `k = 0`).
-    pub fn period(&self) -> Option<f64> {
-        if self.amplitude == 0.0 || self.k == 0.0 {
-            None
-        } else {
-            Some(std::f64::consts::PI / self.k)
-        }
-    }
-    /// Weight of `C_S` in the power integrand: `2 A k (-cos 2kt)` (minus the plate's
-    /// spanwise velocity).
-    pub fn power_weight(&self, t: f64) -> f64 {
-        -2.0 * self.amplitude * self.k * (2.0 * self.k * t).cos()
-    }
 }
 
 /// How to average.
@@ -447,10 +424,7 @@ pub fn summarize_window(
     t_skip: f64,
     len: f64,
 ) -> Result<ForceSummary, ForceError> {
-    let stationary = Motion {
-        amplitude: 0.0,
-        k: 0.0,
-    };
+    let stationary = Motion::default();
     let avg = Averaging {
         t_skip,
         n_periods: None,

@@ -6,10 +6,13 @@ use crate::error::{require, SolverError};
 use crate::grid::{Axis, AxisParams, Grid};
 use crate::scheme::SchemeKind;
 
-/// The far-field velocity in the plate frame (METHOD.md section 1):
-/// `u_inf(t) = (U, 0, -w_p(t))`, `w_p(t) = 2 A k cos(2 k t)`.
+/// The motion of the plate and, in the plate's frame, of the far field (METHOD.md
+/// section 1): the plate glides at speed `U` and oscillates along its span,
+/// `z_c(t) = A sin 2kt`, so the far field moves with `u_inf(t) = (U, 0, -w_p(t))`,
+/// `w_p(t) = 2 A k cos(2 k t)`. The one description of the motion law: the stepper's
+/// far field, the time step's largest speed and the power term all read it.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct FreeStream {
+pub struct Motion {
     /// Forward speed `U`.
     pub speed: f64,
     /// Spanwise amplitude `A` (chords).
@@ -18,9 +21,10 @@ pub struct FreeStream {
     pub k: f64,
 }
 
-impl Default for FreeStream {
+impl Default for Motion {
+    /// A plate gliding at unit speed without oscillating.
     fn default() -> Self {
-        FreeStream {
+        Motion {
             speed: 1.0,
             amplitude: 0.0,
             k: 0.0,
@@ -28,7 +32,15 @@ impl Default for FreeStream {
     }
 }
 
-impl FreeStream {
+impl Motion {
+    /// Unit forward speed, amplitude `A` and reduced frequency `k`.
+    pub fn new(amplitude: f64, k: f64) -> Motion {
+        Motion {
+            amplitude,
+            k,
+            ..Default::default()
+        }
+    }
     /// The plate's spanwise velocity `w_p(t) = 2 A k cos(2 k t)`.
     pub fn plate_velocity(&self, t: f64) -> f64 {
         2.0 * self.amplitude * self.k * (2.0 * self.k * t).cos()
@@ -40,6 +52,19 @@ impl FreeStream {
     /// Largest `|u_inf(t)|` over time.
     pub fn max_speed(&self) -> f64 {
         self.speed.hypot(2.0 * self.amplitude * self.k)
+    }
+    /// The period `pi / k`, or `None` for a stationary plate (`A = 0` or `k = 0`).
+    pub fn period(&self) -> Option<f64> {
+        if self.amplitude == 0.0 || self.k == 0.0 {
+            None
+        } else {
+            Some(std::f64::consts::PI / self.k)
+        }
+    }
+    /// Weight of `C_S` in the power integrand: `2 A k (-cos 2kt)`, minus the plate's
+    /// spanwise velocity.
+    pub fn power_weight(&self, t: f64) -> f64 {
+        -self.plate_velocity(t)
     }
 }
 
@@ -81,7 +106,8 @@ pub struct FluidParams {
     pub nu: f64,
     /// Time step.
     pub dt: f64,
-    pub free_stream: FreeStream,
+    /// The plate's motion, hence the far field `u_inf(t)`.
+    pub motion: Motion,
     pub fringe: Option<FringeParams>,
     pub scheme: SchemeKind,
     /// A step whose CFL number exceeds this stops the run.
@@ -95,7 +121,7 @@ impl Default for FluidParams {
         FluidParams {
             nu: 1.0 / 300.0,
             dt: 0.01,
-            free_stream: FreeStream::default(),
+            motion: Motion::default(),
             fringe: None,
             scheme: SchemeKind::Ab2Cn,
             cfl_max: 1.0,
@@ -125,22 +151,22 @@ impl FluidParams {
             self.cfl_max,
             "must be positive",
         )?;
-        let fs = self.free_stream;
+        let fs = self.motion;
         require(
             fs.speed.is_finite(),
-            "free_stream.speed",
+            "motion.speed",
             fs.speed,
             "must be finite",
         )?;
         require(
             fs.amplitude >= 0.0 && fs.amplitude.is_finite(),
-            "free_stream.amplitude",
+            "motion.amplitude",
             fs.amplitude,
             "must be >= 0",
         )?;
         require(
             fs.k >= 0.0 && fs.k.is_finite(),
-            "free_stream.k",
+            "motion.k",
             fs.k,
             "must be >= 0",
         )?;
@@ -194,7 +220,7 @@ pub fn design_space_dt(
     overspeed: f64,
     cfl: f64,
 ) -> f64 {
-    let fs = FreeStream {
+    let fs = Motion {
         speed,
         amplitude: a_max,
         k: k_max,
@@ -214,6 +240,9 @@ pub enum Resolution {
 }
 
 impl Resolution {
+    /// Every preset, coarsest first.
+    pub const ALL: [Resolution; 3] = [Resolution::Quick, Resolution::Standard, Resolution::Fine];
+
     /// Uniform spacing near the plate.
     pub fn h(&self) -> f64 {
         match self {
@@ -221,6 +250,18 @@ impl Resolution {
             Resolution::Standard => 0.04,
             Resolution::Fine => 0.02,
         }
+    }
+    /// The preset's name: `quick`, `standard` or `fine`.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Resolution::Quick => "quick",
+            Resolution::Standard => "standard",
+            Resolution::Fine => "fine",
+        }
+    }
+    /// The preset of that name.
+    pub fn from_name(name: &str) -> Option<Resolution> {
+        Resolution::ALL.into_iter().find(|r| r.name() == name)
     }
 }
 
@@ -322,7 +363,7 @@ mod tests {
 
     #[test]
     fn free_stream_follows_the_plate_frame() {
-        let fs = FreeStream {
+        let fs = Motion {
             speed: 1.0,
             amplitude: 1.0,
             k: 0.49,

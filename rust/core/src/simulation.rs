@@ -342,7 +342,7 @@ impl Simulation {
         check_len("fluxes", self.ops.faces.len, q.len())?;
         self.ops.curl(&self.s, q);
         self.ops
-            .add_uniform_flux(self.params.free_stream.velocity(self.time), q);
+            .add_uniform_flux(self.params.motion.velocity(self.time), q);
         Ok(())
     }
 
@@ -351,12 +351,7 @@ impl Simulation {
         check_len("velocity", self.ops.faces.len, u.len())?;
         let mut qs = vec![0.0; self.ops.faces.len];
         self.ops.curl(&self.s, &mut qs);
-        fluid::face_velocity(
-            &self.ops,
-            &qs,
-            self.params.free_stream.velocity(self.time),
-            u,
-        );
+        fluid::face_velocity(&self.ops, &qs, self.params.motion.velocity(self.time), u);
         Ok(())
     }
 
@@ -404,7 +399,7 @@ impl Simulation {
     pub fn max_divergence(&mut self) -> f64 {
         self.ops.curl(&self.s, &mut self.tmpf);
         self.ops
-            .add_uniform_flux(self.params.free_stream.velocity(self.time), &mut self.tmpf);
+            .add_uniform_flux(self.params.motion.velocity(self.time), &mut self.tmpf);
         fluid::max_divergence(&self.ops, &self.tmpf, &mut self.cells)
     }
 
@@ -420,7 +415,7 @@ impl Simulation {
     fn build_rhs(&mut self, st: &Stage, t: f64, use_prev: bool) {
         let ops = &self.ops;
         let p = &self.params;
-        let u_inf = p.free_stream.velocity(t);
+        let u_inf = p.motion.velocity(t);
         ops.curl(&self.s, &mut self.qs);
         fluid::face_velocity(ops, &self.qs, u_inf, &mut self.u);
         fluid::vorticity(ops, &self.qs, &mut self.tmpf, &mut self.omega, &mut self.w);
@@ -532,7 +527,7 @@ impl Simulation {
                     step: self.step,
                     time: t_end,
                     dt,
-                    u_inf: self.params.free_stream.velocity(t_end),
+                    u_inf: self.params.motion.velocity(t_end),
                     s: &mut self.s,
                     work: &mut self.work,
                     scratch: &mut self.scratch,

@@ -11,7 +11,7 @@
 use spanbo_core::error::SolverError;
 use spanbo_core::fluid::BodyForce;
 use spanbo_core::grid::{Axis, Grid};
-use spanbo_core::params::{FluidParams, FreeStream, FringeParams};
+use spanbo_core::params::{FluidParams, FringeParams, Motion};
 use spanbo_core::scheme::{Scheme, SchemeKind};
 use spanbo_core::simulation::Simulation;
 use std::alloc::{GlobalAlloc, Layout, System};
@@ -44,7 +44,7 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
 }
 
 /// No free stream: the walls are closed.
-const AT_REST: FreeStream = FreeStream {
+const AT_REST: Motion = Motion {
     speed: 0.0,
     amplitude: 0.0,
     k: 0.0,
@@ -169,7 +169,7 @@ fn initial_fluxes_are_exact_face_integrals() {
         FluidParams {
             nu: 0.05,
             dt: 0.01,
-            free_stream: AT_REST,
+            motion: AT_REST,
             ..Default::default()
         },
     );
@@ -190,7 +190,7 @@ fn spatial_order_is_two_on_taylor_green() {
         let params = FluidParams {
             nu,
             dt: t_end / steps as f64,
-            free_stream: AT_REST,
+            motion: AT_REST,
             ..Default::default()
         };
         let (g, mut sim) = taylor_green(n, params);
@@ -232,7 +232,7 @@ fn temporal_order_is_two_for_every_scheme() {
             nu: 0.05,
             dt: t_end / steps as f64,
             scheme: scheme.kind,
-            free_stream: FreeStream {
+            motion: Motion {
                 speed: 0.5,
                 amplitude: 0.5,
                 k: 1.0,
@@ -287,7 +287,7 @@ fn fringe_relaxes_to_the_free_stream_and_divergence_stays_zero() {
     let params = FluidParams {
         nu: 0.01,
         dt: 0.02,
-        free_stream: FreeStream {
+        motion: Motion {
             speed: 1.0,
             amplitude: 1.0,
             k: 0.49,
@@ -378,7 +378,7 @@ fn blow_up_and_bad_parameters_are_typed_errors() {
         nu: 0.01,
         dt: 5.0,
         cfl_max: 1.0,
-        free_stream: AT_REST,
+        motion: AT_REST,
         ..Default::default()
     };
     let (_, mut sim) = taylor_green(8, params);
@@ -392,7 +392,7 @@ fn blow_up_and_bad_parameters_are_typed_errors() {
         FluidParams {
             nu: 0.01,
             dt: 0.01,
-            free_stream: AT_REST,
+            motion: AT_REST,
             ..Default::default()
         },
     );
@@ -411,7 +411,7 @@ fn a_step_allocates_no_arrays() {
     let params = FluidParams {
         nu: 0.01,
         dt: 0.01,
-        free_stream: FreeStream {
+        motion: Motion {
             speed: 1.0,
             amplitude: 0.5,
             k: 0.5,
@@ -463,7 +463,7 @@ fn diagnostics_match_the_taylor_green_field() {
         FluidParams {
             nu: 0.05,
             dt: 0.01,
-            free_stream: AT_REST,
+            motion: AT_REST,
             ..Default::default()
         },
     );
@@ -528,7 +528,7 @@ fn simulation_can_move_between_threads() {
 fn set_fluxes_projects_onto_the_discrete_stream_functions() {
     // A discretely solenoidal field plus the free stream is reproduced exactly.
     let _serial = serial();
-    let fs = FreeStream {
+    let fs = Motion {
         speed: 0.7,
         amplitude: 0.3,
         k: 0.5,
@@ -538,7 +538,7 @@ fn set_fluxes_projects_onto_the_discrete_stream_functions() {
         FluidParams {
             nu: 0.05,
             dt: 0.01,
-            free_stream: fs,
+            motion: fs,
             ..Default::default()
         },
     );

@@ -1,9 +1,9 @@
 //! Force coefficients and their period averages against analytic integrals.
 
 use spanbo_core::forces::{
-    body_force, coefficients, integrate, summarize, Averaging, ForceError, Motion, PowerFactor,
-    Reference,
+    body_force, coefficients, integrate, summarize, Averaging, ForceError, PowerFactor, Reference,
 };
+use spanbo_core::params::Motion;
 use std::f64::consts::PI;
 
 /// Samples `t = 0, dt, ..` up to `t_end` and evaluates the three histories.
@@ -67,7 +67,7 @@ fn power_term_of_a_cosine_spanwise_force_is_minus_a_k_amplitude() {
         |x| 0.7 + 0.2 * (2.0 * k * x + 0.4).sin(),
         |x| a * (2.0 * k * x).cos(),
     );
-    let m = Motion { amplitude: amp, k };
+    let m = Motion::new(amp, k);
     let s = summarize(
         &t,
         &cd,
@@ -139,7 +139,7 @@ fn power_term_of_a_cosine_spanwise_force_is_minus_a_k_amplitude() {
 fn too_few_periods_is_an_error() {
     let k = 0.2; // T = 15.7
     let (t, cd, cl, cs) = history(0.01, 20.0, |_| 1.0, |_| 0.5, |_| 0.0);
-    let m = Motion { amplitude: 1.0, k };
+    let m = Motion::new(1.0, k);
     let e = summarize(
         &t,
         &cd,
@@ -183,16 +183,7 @@ fn too_few_periods_is_an_error() {
 #[test]
 fn stationary_plate_uses_a_fixed_window_and_no_power() {
     let (t, cd, cl, cs) = history(0.01, 20.0, |x| 0.7 + 0.01 * x, |_| 0.6, |x| 0.1 * x.sin());
-    for m in [
-        Motion {
-            amplitude: 0.0,
-            k: 0.5,
-        },
-        Motion {
-            amplitude: 1.0,
-            k: 0.0,
-        },
-    ] {
+    for m in [Motion::new(0.0, 0.5), Motion::new(1.0, 0.0)] {
         let avg = Averaging {
             t_skip: 10.0,
             n_periods: None,
@@ -250,7 +241,7 @@ fn period_change_of_a_drifting_lift() {
         &cd,
         &cl,
         &cs,
-        &Motion { amplitude: 0.5, k },
+        &Motion::new(0.5, k),
         &Averaging::default(),
     )
     .unwrap();
@@ -265,7 +256,7 @@ fn period_change_of_a_drifting_lift() {
 #[test]
 fn undefined_power_factor_is_typed() {
     let k = 0.5;
-    let m = Motion { amplitude: 1.0, k };
+    let m = Motion::new(1.0, k);
     // Negative lift.
     let (t, cd, cl, cs) = history(0.01, 20.0, |_| 1.0, |_| -0.2, |_| 0.0);
     let s = summarize(&t, &cd, &cl, &cs, &m, &Averaging::default()).unwrap();
@@ -285,10 +276,7 @@ fn undefined_power_factor_is_typed() {
 
 #[test]
 fn malformed_histories_are_errors() {
-    let m = Motion {
-        amplitude: 1.0,
-        k: 0.5,
-    };
+    let m = Motion::new(1.0, 0.5);
     let avg = Averaging::default();
     let t = [0.0, 1.0, 1.0];
     let y = [0.0; 3];
@@ -306,10 +294,7 @@ fn malformed_histories_are_errors() {
         summarize(&t, &y[..2], &y, &y, &m, &avg),
         Err(ForceError::LengthMismatch { .. })
     ));
-    let neg = Motion {
-        amplitude: -1.0,
-        k: 0.5,
-    };
+    let neg = Motion::new(-1.0, 0.5);
     assert!(matches!(
         summarize(&t, &y, &y, &y, &neg, &avg),
         Err(ForceError::InvalidParameter { .. })

@@ -606,7 +606,8 @@ fn required_uniform_box_holds_every_stencil() {
                 PlateParams::with_alpha_deg(alpha),
                 PlateParams::with_alpha_deg(alpha).centred(),
             ] {
-                let (lo, hi) = required_uniform_box(&plate, kernel, h);
+                let body = Body::flat_plate(&plate, h).unwrap();
+                let (lo, hi) = required_uniform_box(&body, kernel);
                 let axis = |d: usize, shrink_lo: f64| {
                     Axis::stretched(&AxisParams {
                         lo: lo[d] - 2.0,
@@ -619,7 +620,6 @@ fn required_uniform_box_holds_every_stencil() {
                     })
                 };
                 let grid = Grid::new([axis(0, 0.0), axis(1, 0.0), axis(2, 0.0)]);
-                let body = Body::flat_plate(&plate, h).unwrap();
                 let e = Interpolation::new(&grid, &body, kernel);
                 assert!(e.is_ok(), "{kernel:?} alpha {alpha}: {:?}", e.err());
                 // Half a cell short of the reach below the lowest points: rejected.

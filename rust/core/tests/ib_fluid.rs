@@ -11,14 +11,14 @@ use spanbo_core::ib::{
     IbSystem, ImmersedBoundary, ImmersedBoundaryParams, Interpolation, StreamOperator,
 };
 use spanbo_core::operators::Operators;
-use spanbo_core::params::{cfl_dt, FluidParams, FreeStream};
+use spanbo_core::params::{cfl_dt, FluidParams, Motion};
 use spanbo_core::scheme::SchemeKind;
 use spanbo_core::simulation::Simulation;
 use std::sync::Mutex;
 
 /// A stretched grid whose uniform box (spacing `h`) holds the plate and its delta support.
 fn plate_grid(plate: &PlateParams, kernel: Kernel, h: f64, far: f64) -> Grid {
-    let (lo, hi) = required_uniform_box(plate, kernel, h);
+    let (lo, hi) = required_uniform_box(&Body::flat_plate(plate, h).unwrap(), kernel);
     let axes = std::array::from_fn(|d| {
         Axis::stretched(&AxisParams {
             lo: lo[d] - far,
@@ -129,15 +129,15 @@ fn plate_run(
     kernel: Kernel,
     correction_solve: CorrectionSolve,
     steps: u64,
+    plate: PlateParams,
 ) -> (Vec<[f64; 3]>, f64, f64) {
     let h = 0.125;
-    let plate = PlateParams::default();
     let grid = plate_grid(&plate, kernel, h, 2.0);
     let body = Body::flat_plate(&plate, h).unwrap();
     let params = FluidParams {
         nu: 1.0 / 100.0,
         dt: cfl_dt(&grid, 2.0, 0.5),
-        free_stream: FreeStream {
+        motion: Motion {
             speed: 1.0,
             amplitude: 0.5,
             k: 0.5,
@@ -183,7 +183,7 @@ fn plate_run_holds_no_slip_and_zero_divergence() {
         (SchemeKind::Ab2Cn, Kernel::Roma3, CorrectionSolve::FromBox),
         (SchemeKind::Rk3Cn, Kernel::Peskin4, CorrectionSolve::Full),
     ] {
-        let (force, slip, div) = plate_run(scheme, kernel, solve, 4);
+        let (force, slip, div) = plate_run(scheme, kernel, solve, 4, PlateParams::default());
         last.push(force[force.len() - 1]);
         println!("{scheme:?} {kernel:?}: max slip {slip:e}, max divergence {div:e}");
         assert!(slip < 1e-10, "{scheme:?}: slip {slip:e}");
@@ -214,6 +214,40 @@ fn plate_run_holds_no_slip_and_zero_divergence() {
         "{:?} vs {:?}",
         last[0],
         last[1]
+    );
+}
+
+/// A second shape through the body's constructor: a rectangular plate of aspect ratio
+/// 1/2 (chord 1, span 0.5) at 15 deg holds the same identities as the study's plate.
+#[test]
+fn a_plate_of_another_aspect_ratio_holds_no_slip_and_zero_divergence() {
+    let plate = PlateParams {
+        span: 0.5,
+        ..PlateParams::with_alpha_deg(15.0)
+    };
+    let body = Body::flat_plate(&plate, 0.125).unwrap();
+    assert_eq!(body.n_points(), 9 * 5);
+    assert!((body.area() - 0.5).abs() < 1e-14);
+    let steps = 4;
+    let (force, slip, div) = plate_run(
+        SchemeKind::Ab2Cn,
+        Kernel::Roma3,
+        CorrectionSolve::FromBox,
+        steps,
+        plate,
+    );
+    println!("AR = 1/2: max slip {slip:e}, max divergence {div:e}");
+    assert_eq!(force.len() as u64, steps);
+    assert!(slip < 1e-10, "slip {slip:e}");
+    assert!(div < 1e-10, "divergence {div:e}");
+    for f in &force {
+        assert!(f.iter().all(|v| v.is_finite()), "{f:?}");
+    }
+    // The impulsive start pushes the plate downstream, up and along -z, as for AR = 2.
+    let c = coefficients(force[0], &Reference::default());
+    assert!(
+        c[0] > 0.0 && c[1] > 0.0 && c[2] < 0.0,
+        "first C_D, C_L, C_S = {c:?}"
     );
 }
 
@@ -314,7 +348,7 @@ fn build_time_on_the_study_domain() {
     let kernel = Kernel::Roma3;
     let mut dom = DomainParams::preset(res);
     dom.h = h;
-    let (lo, hi) = required_uniform_box(&plate, kernel, h);
+    let (lo, hi) = required_uniform_box(&Body::flat_plate(&plate, h).unwrap(), kernel);
     for d in 0..3 {
         dom.box_lo[d] = dom.box_lo[d].min(lo[d]);
         dom.box_hi[d] = dom.box_hi[d].max(hi[d]);
@@ -325,7 +359,7 @@ fn build_time_on_the_study_domain() {
     // reaches a CFL number of 1.0 at h = 0.04 with a speed of 2.
     let params = FluidParams {
         dt: cfl_dt(&grid, 3.0, 0.5),
-        free_stream: FreeStream {
+        motion: Motion {
             speed: 1.0,
             amplitude: 1.0,
             k: 0.49,
@@ -439,33 +473,42 @@ fn build_time_on_the_study_domain() {
     );
 }
 
-/// A physical check of the force magnitude (run by hand):
-/// `SPANBO_T_END=6 cargo test --release --test ib_fluid re100 -- --ignored --nocapture`.
-/// The stationary AR = 2 plate at Re = 100 and 30 deg; the published immersed-boundary
-/// values at h = 0.04, means over t in [15, 20], are C_L = 0.706, C_D = 0.739.
-/// Measured with this test (Roma kernel, dt from a speed of 3 at CFL 0.5, fringe over
-/// x in [4, 5.5]): `SPANBO_T_END=20 SPANBO_IB_H=0.04` gives C_D = 0.7557, C_L = 0.7277
-/// (+2.3 %, +3.1 %; 678 024 cells, 3000 steps); `SPANBO_T_END=20` at h = 0.08 gives
-/// C_D = 0.834, C_L = 0.623 over [19, 20].
+/// The stationary AR = 2 plate at Re = 100 and 30 deg against the published values it
+/// is compared with (a slow test, 10 to 15 minutes on 2 cores:
+/// `cargo test --release --test ib_fluid re100 -- --ignored --nocapture`):
+///
+/// * the published immersed-boundary computation of this benchmark (Taira and Colonius)
+///   at the same spacing h = 0.04, means over t in [15, 20]: C_L = 0.706, C_D = 0.739
+///   (`python/spanbo/validation.py`); this solver must be
+///   within 5 % of both (measured: C_D = 0.7557, C_L = 0.7277, +2.3 % and +3.1 %;
+///   678 024 cells, 3000 steps);
+/// * the tow-tank measurements (Dickson's, reported by Taira et al. 2007 and Taira 2008;
+///   `python/spanbo/data/reference/`) at 30 deg: C_L = 0.758, within 10 % (measured
+///   -4.0 %). The tow tank's C_D = 0.639 is not
+///   asserted: a regularised delta thickens the plate by about a cell at this spacing,
+///   and the published immersed-boundary C_D is 16 % above it as well.
+///
+/// `SPANBO_IB_H` and `SPANBO_T_END` change the spacing and the end time for a quicker
+/// look (the assertions then compare with values of another resolution and window).
 #[test]
 #[ignore]
-fn re100_plate_forces_at_quick() {
-    use spanbo_core::forces::{summarize, Averaging, Motion};
+fn re100_plate_forces_match_the_published_values() {
+    use spanbo_core::forces::{summarize, Averaging};
     use spanbo_core::params::{DomainParams, FringeParams, Resolution};
     use std::time::Instant;
     let t_end: f64 = std::env::var("SPANBO_T_END")
         .ok()
         .and_then(|v| v.parse().ok())
-        .unwrap_or(6.0);
+        .unwrap_or(20.0);
     let h: f64 = std::env::var("SPANBO_IB_H")
         .ok()
         .and_then(|v| v.parse().ok())
-        .unwrap_or(0.08);
+        .unwrap_or(0.04);
     let plate = PlateParams::with_alpha_deg(30.0);
     let kernel = Kernel::Roma3;
     let mut dom = DomainParams::preset(Resolution::Quick);
     dom.h = h;
-    let (lo, hi) = required_uniform_box(&plate, kernel, h);
+    let (lo, hi) = required_uniform_box(&Body::flat_plate(&plate, h).unwrap(), kernel);
     for d in 0..3 {
         dom.box_lo[d] = dom.box_lo[d].min(lo[d]);
         dom.box_hi[d] = dom.box_hi[d].max(hi[d]);
@@ -476,7 +519,7 @@ fn re100_plate_forces_at_quick() {
     let params = FluidParams {
         nu: 1.0 / 100.0,
         dt,
-        free_stream: FreeStream {
+        motion: Motion {
             speed: 1.0,
             amplitude: 0.0,
             k: 0.0,
@@ -516,18 +559,7 @@ fn re100_plate_forces_at_quick() {
         n_periods: None,
         fixed_window: 0.0,
     };
-    let s = summarize(
-        &r.t,
-        &cd,
-        &cl,
-        &cs,
-        &Motion {
-            amplitude: 0.0,
-            k: 0.0,
-        },
-        &avg,
-    )
-    .unwrap();
+    let s = summarize(&r.t, &cd, &cl, &cs, &Motion::new(0.0, 0.0), &avg).unwrap();
     for i in (0..r.len()).step_by((r.len() / 12).max(1)) {
         println!(
             "t = {:.2}: C_D = {:.4}, C_L = {:.4}, C_S = {:.2e}",
@@ -543,5 +575,32 @@ fn re100_plate_forces_at_quick() {
         s.cd,
         s.cl,
         s.cs
+    );
+    // Published values (see the test's documentation) and the tolerances held.
+    const IB_CL: f64 = 0.706;
+    const IB_CD: f64 = 0.739;
+    const TOW_TANK_CL: f64 = 0.758;
+    let rel = |x: f64, r: f64| (x - r) / r;
+    println!(
+        "against the published IB: C_L {:+.1} %, C_D {:+.1} %; against the tow tank: C_L {:+.1} %",
+        100.0 * rel(s.cl, IB_CL),
+        100.0 * rel(s.cd, IB_CD),
+        100.0 * rel(s.cl, TOW_TANK_CL)
+    );
+    assert!(s.cl.is_finite() && s.cd.is_finite() && s.cs.abs() < 1e-3 * s.cl.abs());
+    assert!(
+        rel(s.cl, IB_CL).abs() < 0.05,
+        "C_L = {:.4}, published IB {IB_CL}",
+        s.cl
+    );
+    assert!(
+        rel(s.cd, IB_CD).abs() < 0.05,
+        "C_D = {:.4}, published IB {IB_CD}",
+        s.cd
+    );
+    assert!(
+        rel(s.cl, TOW_TANK_CL).abs() < 0.10,
+        "C_L = {:.4}, tow tank {TOW_TANK_CL}",
+        s.cl
     );
 }

@@ -1,5 +1,10 @@
 //! The only file that knows Python: converts types and releases the GIL.
 //!
+//! `case_spec()` hands Python the case's specification (every parameter's default and
+//! limits, the resolution presets) from [`spanbo_core::case::LIMITS`], so Python copies
+//! none of them. A case crosses the seam once, as a dict of those parameters
+//! ([`case_from`]), for both `PlateSimulation(case)` and `PlateSimulation.keys(case)`.
+//!
 //! `PlateSimulation` wraps [`spanbo_core::case::PlateRun`]: Python advances it in
 //! chunks (the GIL is released while a chunk runs, so Ctrl-C is answered between
 //! chunks), reads force histories as numpy arrays and the period summary as a dict,
@@ -22,7 +27,10 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 use std::sync::{Arc, Mutex, OnceLock};
 
-use spanbo_core::case::{CaseError, Checkpoint, Factor, PlateCase, PlateRun};
+use spanbo_core::case::{
+    CaseError, Checkpoint, Factor, PlateCase, PlateRun, AMPLITUDE, H, K, LIMITS, PERIODS,
+    RESOLUTION,
+};
 use spanbo_core::forces::PowerFactor;
 use spanbo_core::params::Resolution;
 use spanbo_core::simulation::FluidState;
@@ -44,45 +52,103 @@ fn to_py(e: CaseError) -> PyErr {
 }
 
 fn resolution(name: &str) -> PyResult<Resolution> {
-    match name {
-        "quick" => Ok(Resolution::Quick),
-        "standard" => Ok(Resolution::Standard),
-        "fine" => Ok(Resolution::Fine),
-        _ => Err(PyValueError::new_err(format!(
+    Resolution::from_name(name).ok_or_else(|| {
+        PyValueError::new_err(format!(
             "resolution = {name:?}: must be quick, standard or fine"
-        ))),
-    }
+        ))
+    })
 }
 
-#[allow(clippy::too_many_arguments)]
-fn make_case(
-    a: f64,
-    k: f64,
-    resolution_name: &str,
-    aoa: f64,
-    re: f64,
-    h: Option<f64>,
-    design_a_max: f64,
-    design_k_max: f64,
-    t_skip: f64,
-    periods: usize,
-    window: f64,
-    t_end: Option<f64>,
-) -> PyResult<PlateCase> {
-    let mut c = PlateCase::new(a, k, resolution(resolution_name)?);
-    c.alpha_deg = aoa;
-    c.re = re;
-    if let Some(h) = h {
-        c.domain.h = h;
+/// The names a case dict may hold: the parameters of [`LIMITS`] and `resolution`.
+fn case_keys() -> Vec<&'static str> {
+    let mut keys: Vec<&str> = LIMITS.iter().map(|l| l.name).collect();
+    keys.push("resolution");
+    keys
+}
+
+/// The case a dict describes: `A` and `k` (required), `resolution` and any parameter of
+/// [`LIMITS`]; a key left out or None takes the default of `spanbo_core::case`. The
+/// design space is widened by [`PlateCase::cover_design`]. Raises ValueError (naming
+/// the parameter, `name = value: rule`) for a case the solver cannot run.
+fn case_from(d: &Bound<'_, PyDict>) -> PyResult<PlateCase> {
+    let known = case_keys();
+    for key in d.keys() {
+        let key: String = key.extract()?;
+        if !known.contains(&key.as_str()) {
+            return Err(PyValueError::new_err(format!(
+                "{key}: not a plate case parameter (known: {})",
+                known.join(", ")
+            )));
+        }
     }
-    c.design_amplitude_max = design_a_max.max(a);
-    c.design_k_max = design_k_max.max(k);
-    c.t_skip = t_skip;
-    c.periods = periods;
-    c.window = window;
-    c.t_end = t_end;
+    let number = |name: &str| -> PyResult<Option<f64>> {
+        match d.get_item(name)? {
+            Some(v) if !v.is_none() => Ok(Some(v.extract()?)),
+            _ => Ok(None),
+        }
+    };
+    let required = |name: &str| -> PyResult<f64> {
+        number(name)?.ok_or_else(|| PyValueError::new_err(format!("{name}: required")))
+    };
+    let res = match d.get_item("resolution")? {
+        Some(v) if !v.is_none() => resolution(&v.extract::<String>()?)?,
+        _ => RESOLUTION,
+    };
+    let mut c = PlateCase::new(required(AMPLITUDE.name)?, required(K.name)?, res);
+    if let Some(v) = number("aoa")? {
+        c.alpha_deg = v;
+    }
+    if let Some(v) = number("re")? {
+        c.re = v;
+    }
+    if let Some(v) = number(H.name)? {
+        c.domain.h = v;
+    }
+    c.cover_design(number("design_a_max")?, number("design_k_max")?);
+    if let Some(v) = number("t_skip")? {
+        c.t_skip = v;
+    }
+    if let Some(v) = number(PERIODS.name)? {
+        PERIODS.check(v).map_err(to_py)?;
+        c.periods = v as usize;
+    }
+    if let Some(v) = number("window")? {
+        c.window = v;
+    }
+    c.t_end = number("t_end")?;
     c.validate().map_err(to_py)?;
     Ok(c)
+}
+
+/// The case's specification: for every parameter a dict of `default` (None where the
+/// solver derives it), `min`, `max`, `min_open`, `integer`, `unit`, `doc`, `rule` (the
+/// sentence of its error messages); and
+/// `resolution`: `default` and `choices` (name -> uniform spacing h).
+#[pyfunction]
+fn case_spec(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    let d = PyDict::new(py);
+    for l in LIMITS {
+        let e = PyDict::new(py);
+        e.set_item("default", l.default)?;
+        e.set_item("min", l.min)?;
+        e.set_item("max", l.max)?;
+        e.set_item("min_open", l.min_open)?;
+        e.set_item("integer", l.integer)?;
+        e.set_item("unit", l.unit)?;
+        e.set_item("doc", l.doc)?;
+        e.set_item("rule", l.rule())?;
+        d.set_item(l.name, e)?;
+    }
+    let r = PyDict::new(py);
+    r.set_item("default", RESOLUTION.name())?;
+    let choices = PyDict::new(py);
+    for p in Resolution::ALL {
+        choices.set_item(p.name(), p.h())?;
+    }
+    r.set_item("choices", choices)?;
+    r.set_item("doc", "grid preset: the uniform spacing h around the plate")?;
+    d.set_item("resolution", r)?;
+    Ok(d)
 }
 
 /// The process's solver pool (see the module documentation).
@@ -190,45 +256,18 @@ impl PlateSimulation {
 
 #[pymethods]
 impl PlateSimulation {
-    /// Sets up the run: grid, operators and the factorised force systems (taken from
-    /// `factors`, a list of `(key, FactorBuffer or array)` holding an earlier run's
-    /// `factors()`, when one matches; built otherwise). Raises ValueError for a case the
-    /// solver cannot run.
+    /// Sets up the run of `case` (a dict, see `case_spec()`): grid, operators and the
+    /// factorised force systems (taken from `factors`, a list of `(key, FactorBuffer or
+    /// array)` holding an earlier run's `factors()`, when one matches; built otherwise).
+    /// Raises ValueError for a case the solver cannot run.
     #[new]
-    #[pyo3(signature = (a, k, resolution = "quick", aoa = 25.0, re = 300.0, h = None,
-        design_a_max = 1.0, design_k_max = 1.0, t_skip = 10.0, periods = 0, window = 30.0,
-        t_end = None, factors = None))]
-    #[allow(clippy::too_many_arguments)]
+    #[pyo3(signature = (case, factors = None))]
     fn new(
         py: Python<'_>,
-        a: f64,
-        k: f64,
-        resolution: &str,
-        aoa: f64,
-        re: f64,
-        h: Option<f64>,
-        design_a_max: f64,
-        design_k_max: f64,
-        t_skip: f64,
-        periods: usize,
-        window: f64,
-        t_end: Option<f64>,
+        case: &Bound<'_, PyDict>,
         factors: Option<Vec<(String, CachedFactor<'_>)>>,
     ) -> PyResult<Self> {
-        let case = make_case(
-            a,
-            k,
-            resolution,
-            aoa,
-            re,
-            h,
-            design_a_max,
-            design_k_max,
-            t_skip,
-            periods,
-            window,
-            t_end,
-        )?;
+        let case = case_from(case)?;
         let cached: Vec<Factor> = factors
             .unwrap_or_default()
             .into_iter()
@@ -240,36 +279,11 @@ impl PlateSimulation {
         })
     }
 
-    /// Keys (hex) of the force systems a case needs, for looking up a cache.
+    /// Keys (hex) of the force systems `case` needs, for looking up a cache (no
+    /// simulation is built). Raises ValueError for a case the solver cannot run.
     #[staticmethod]
-    #[pyo3(signature = (a, k, resolution = "quick", aoa = 25.0, re = 300.0, h = None,
-        design_a_max = 1.0, design_k_max = 1.0))]
-    #[allow(clippy::too_many_arguments)]
-    fn keys(
-        py: Python<'_>,
-        a: f64,
-        k: f64,
-        resolution: &str,
-        aoa: f64,
-        re: f64,
-        h: Option<f64>,
-        design_a_max: f64,
-        design_k_max: f64,
-    ) -> PyResult<Vec<String>> {
-        let case = make_case(
-            a,
-            k,
-            resolution,
-            aoa,
-            re,
-            h,
-            design_a_max,
-            design_k_max,
-            10.0,
-            0,
-            30.0,
-            None,
-        )?;
+    fn keys(py: Python<'_>, case: &Bound<'_, PyDict>) -> PyResult<Vec<String>> {
+        let case = case_from(case)?;
         let keys = solve(py, || PlateRun::keys(&case)).map_err(to_py)?;
         Ok(keys.iter().map(|k| k.to_hex()).collect())
     }
@@ -518,6 +532,7 @@ fn machine_probe<'py>(
 #[pymodule]
 fn _solver(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(machine_probe, m)?)?;
+    m.add_function(wrap_pyfunction!(case_spec, m)?)?;
     m.add("__version__", spanbo_core::VERSION)?;
     m.add("SolverError", m.py().get_type::<SolverError>())?;
     m.add_class::<PlateSimulation>()?;

@@ -1,0 +1,272 @@
+//! The immersed boundary as the fluid solver's implicit forcing ([`ForcingSystem`]): per
+//! stage, the force that enforces no slip at the points, spread back to the fluid.
+
+use super::*;
+
+/// Parameters of [`ImmersedBoundary::build`].
+#[derive(Clone, Copy, Debug)]
+pub struct ImmersedBoundaryParams {
+    pub kernel: Kernel,
+    /// Force-system build parameters.
+    pub build: IbParams,
+    /// Memory for the batched `K` solves' workspace, in bytes.
+    pub solve_bytes: usize,
+    /// How the per-stage correction `K^-1 C^T H f` is solved.
+    pub correction_solve: CorrectionSolve,
+}
+
+/// How [`ImmersedBoundary`] solves its per-stage correction `K^-1 R^T b` (`b` on the box
+/// edges, the result on all interior edges). Both are exact; they differ in speed only.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum CorrectionSolve {
+    /// Scatter `b` into a full interior-edge vector and use [`FdmSolver::solve`].
+    #[default]
+    Full,
+    /// [`FdmSolver::solve_from_box`] on the box layout.
+    FromBox,
+}
+
+impl Default for ImmersedBoundaryParams {
+    fn default() -> Self {
+        ImmersedBoundaryParams {
+            kernel: Kernel::default(),
+            build: IbParams::default(),
+            solve_bytes: 256 << 20,
+            correction_solve: CorrectionSolve::default(),
+        }
+    }
+}
+
+/// The immersed boundary as the fluid solver's implicit forcing.
+///
+/// In each stage, after `s* = K^-1 rhs` ([`ForcingSystem::correct`]):
+/// `u* = E C s* + u_inf` at the points (exact for the uniform `u_inf`: `sum phi = 1`),
+/// `f = Q^-1 (U_b - u*)` with `U_b = 0` (the points are at rest in the plate frame), and
+/// `s = s* + K^-1 C^T H f`, so that on return `E (C s + q_inf) = U_b` to the accuracy of
+/// the factorised solve. All of it works on the box of cells around the body; the last
+/// solve returns `s` on all interior edges.
+///
+/// The force of the fluid on the body after each step, `-sum_l w_l sum_k f_l^(k)` summed
+/// over the stages `k` of the step (each stage's force acts over the whole `dt` of its
+/// stage equation), is appended to [`ImmersedBoundary::record`].
+pub struct ImmersedBoundary {
+    /// `E` and `H` on the box faces.
+    interp: Interpolation,
+    systems: Vec<(KCoef, IbSystem)>,
+    cell_box: CellBox,
+    edges: Layout,
+    faces: Layout,
+    box_s: Vec<f64>,
+    box_q: Vec<f64>,
+    u: Vec<f64>,
+    f: Vec<f64>,
+    f_step: Vec<f64>,
+    record: Arc<Mutex<ForceRecord>>,
+    last_slip: f64,
+    correction_solve: CorrectionSolve,
+    /// Interior-edge index of every box edge, and a full right-hand side that is zero
+    /// outside the box (for [`CorrectionSolve::Full`]).
+    box_to_interior: Vec<usize>,
+    full_rhs: Vec<f64>,
+}
+
+impl ImmersedBoundary {
+    /// Builds and factorises the force system for every stage operator in `coefs`
+    /// (see [`crate::simulation::Simulation::stage_coefs`]).
+    pub fn build(
+        ops: &Operators,
+        fdm: &FdmSolver,
+        coefs: &[KCoef],
+        body: &Body,
+        params: &ImmersedBoundaryParams,
+    ) -> Result<ImmersedBoundary, IbError> {
+        let interp = Interpolation::new(&ops.grid, body, params.kernel)?;
+        let max_rhs = FdmBoxOperator::batch_for_bytes(ops, fdm, &interp, params.solve_bytes)?;
+        let mut systems = Vec::with_capacity(coefs.len());
+        for &coef in coefs {
+            let op = FdmBoxOperator::new(ops, fdm, coef, &interp, max_rhs)?;
+            let sys = IbSystem::build_with(&ops.grid, body, params.kernel, &op, &params.build)?;
+            systems.push((coef, sys));
+        }
+        Ok(Self::from_systems(ops, body, params.kernel, systems)?
+            .with_correction_solve(params.correction_solve))
+    }
+
+    /// Assembles the forcing from already factorised systems (for example rebuilt from a
+    /// cache with [`IbSystem::from_factor`] and [`operator_fingerprint`]).
+    pub fn from_systems(
+        ops: &Operators,
+        body: &Body,
+        kernel: Kernel,
+        systems: Vec<(KCoef, IbSystem)>,
+    ) -> Result<ImmersedBoundary, IbError> {
+        let global = Interpolation::new(&ops.grid, body, kernel)?;
+        for (coef, sys) in &systems {
+            let want = IbKey::new(
+                &ops.grid,
+                body,
+                kernel,
+                operator_fingerprint(&ops.grid, *coef),
+            );
+            if sys.key() != want {
+                return Err(IbError::KeyMismatch {
+                    expected: want.to_hex(),
+                    got: sys.key().to_hex(),
+                });
+            }
+        }
+        let cell_box = support_box(&ops.grid, &global)?;
+        let edges = Layout::box_edges(&cell_box);
+        let faces = Layout::box_faces(&cell_box);
+        let offs = face_offsets(&ops.grid);
+        let interp = global.restricted(faces.len, |f| {
+            let (c, g) = decode_face(&ops.grid, &offs, f);
+            faces.blocks[c].index(g)
+        })?;
+        let n = interp.n_dof();
+        let mut box_to_interior = Vec::with_capacity(edges.len);
+        for (c, b) in edges.blocks.iter().enumerate() {
+            for k in 0..b.shape[2] {
+                for j in 0..b.shape[1] {
+                    for i in 0..b.shape[0] {
+                        let g = [b.origin[0] + i, b.origin[1] + j, b.origin[2] + k];
+                        let gi =
+                            ops.edges.blocks[c]
+                                .index(g)
+                                .ok_or(IbError::DimensionMismatch {
+                                    what: "a box edge outside the interior edges",
+                                    expected: ops.edges.len,
+                                    got: b.offset,
+                                })?;
+                        box_to_interior.push(gi);
+                    }
+                }
+            }
+        }
+        let correction_solve = CorrectionSolve::default();
+        Ok(ImmersedBoundary {
+            correction_solve,
+            box_to_interior,
+            full_rhs: vec![0.0; ops.edges.len],
+            interp,
+            systems,
+            cell_box,
+            edges,
+            faces,
+            box_s: vec![0.0; edges.len],
+            box_q: vec![0.0; faces.len],
+            u: vec![0.0; n],
+            f: vec![0.0; n],
+            f_step: vec![0.0; n],
+            record: Arc::new(Mutex::new(ForceRecord::default())),
+            last_slip: 0.0,
+        })
+    }
+
+    /// Chooses how the per-stage correction is solved.
+    pub fn with_correction_solve(mut self, c: CorrectionSolve) -> Self {
+        self.correction_solve = c;
+        self
+    }
+
+    /// The cache keys of the systems [`ImmersedBoundary::build`] would make, one per
+    /// stage operator (look them up before building; see [`IbKey::to_hex`]).
+    pub fn keys(grid: &Grid, body: &Body, kernel: Kernel, coefs: &[KCoef]) -> Vec<IbKey> {
+        coefs
+            .iter()
+            .map(|&c| IbKey::new(grid, body, kernel, operator_fingerprint(grid, c)))
+            .collect()
+    }
+
+    /// The per-step force history (shared: keep a clone before handing the forcing to the
+    /// simulation).
+    pub fn record(&self) -> Arc<Mutex<ForceRecord>> {
+        self.record.clone()
+    }
+    /// The factorised systems, one per stage operator.
+    pub fn systems(&self) -> &[(KCoef, IbSystem)] {
+        &self.systems
+    }
+    /// The box of cells the forcing works on.
+    pub fn cell_box(&self) -> CellBox {
+        self.cell_box
+    }
+    /// Largest `|E (C s + q_inf) - U_b|` after the last correction.
+    pub fn last_slip(&self) -> f64 {
+        self.last_slip
+    }
+    /// The Lagrangian forces `f` (component-major, force per unit mass on the fluid) of the
+    /// last stage.
+    pub fn lagrangian_forces(&self) -> &[f64] {
+        &self.f
+    }
+
+    /// `u = E C s + u_inf` at the points, `s` on all interior edges.
+    fn slip_velocity(&mut self, ops: &Operators, s: &[f64], u_inf: [f64; 3]) {
+        self.edges.gather(&mut self.box_s, &ops.edges, s);
+        ops.curl_blocks(&self.edges, &self.box_s, &self.faces, &mut self.box_q);
+        self.interp.interpolate(&self.box_q, &mut self.u);
+        let np = self.interp.n_points();
+        for (c, part) in self.u.chunks_mut(np).enumerate() {
+            part.iter_mut().for_each(|v| *v += u_inf[c]);
+        }
+    }
+}
+
+impl ForcingSystem for ImmersedBoundary {
+    fn correct(&mut self, c: Correction<'_>) -> Result<(), SolverError> {
+        let Some(idx) = self.systems.iter().position(|(k, _)| *k == c.coef) else {
+            return Err(SolverError::Factorisation {
+                what: "no immersed-boundary system for this stage operator",
+            });
+        };
+        // u* and the slip right-hand side U_b - u* (U_b = 0).
+        self.slip_velocity(c.ops, c.s, c.u_inf);
+        self.u.iter_mut().for_each(|v| *v = -*v);
+        self.systems[idx].1.solve_forces(&self.u, &mut self.f);
+        // s += K^-1 C^T H f.
+        self.interp.spread(&self.f, &mut self.box_q);
+        c.ops
+            .curl_t_blocks(&self.faces, &self.box_q, &self.edges, &mut self.box_s);
+        match self.correction_solve {
+            CorrectionSolve::FromBox => {
+                c.fdm
+                    .solve_from_box(c.coef, &self.edges, &self.box_s, c.scratch, c.work)?;
+            }
+            CorrectionSolve::Full => {
+                // Entries outside the box stay zero from construction.
+                for (&gi, &v) in self.box_to_interior.iter().zip(&self.box_s) {
+                    self.full_rhs[gi] = v;
+                }
+                c.fdm.solve(c.coef, &self.full_rhs, c.scratch, c.work)?;
+            }
+        }
+        c.s.par_iter_mut()
+            .zip(c.scratch.par_iter())
+            .for_each(|(a, b)| *a += b);
+        // Post-condition check and force bookkeeping.
+        self.slip_velocity(c.ops, c.s, c.u_inf);
+        self.last_slip = self.u.iter().fold(0.0, |m, v| m.max(v.abs()));
+        if c.stage == 0 {
+            self.f_step.iter_mut().for_each(|v| *v = 0.0);
+        }
+        self.f_step
+            .iter_mut()
+            .zip(&self.f)
+            .for_each(|(a, b)| *a += b);
+        if c.stage + 1 == c.stages {
+            let force = body_force(&self.f_step, self.interp.weights(), 1.0);
+            if !force.iter().all(|v| v.is_finite()) {
+                return Err(SolverError::NonFinite {
+                    field: "body force",
+                    step: c.step,
+                    time: c.time,
+                });
+            }
+            if let Ok(mut r) = self.record.lock() {
+                r.push(c.time, force);
+            }
+        }
+        Ok(())
+    }
+}
