@@ -213,3 +213,27 @@ def test_evaluate_names_the_flag_the_user_typed(args, flag):
     line = one_line_exit_2(cli("evaluate", *args))
     assert line.startswith(f"error: {flag}:"), line
     assert "design_" not in line and time.time() - t0 < 2.0
+
+
+@pytest.mark.parametrize(
+    "text, key",
+    [
+        ("aoa = 60.0\n", "objective.aoa"),
+        ("re = 10000.0\n", "objective.re"),
+        ("[variables]\nA = [0.0, 5.0]\nk = [0.0, 1.0]\n", "variables.A"),
+        ("[variables]\nA = [-1.0, 1.0]\nk = [0.0, 1.0]\n", "variables.A"),
+        ("[variables]\nA = [0.0, 1.0]\nk = [0.0, 50.0]\n", "variables.k"),
+        ("periods = -1\n", "objective.periods"),
+    ],
+)
+def test_a_plate_case_beyond_the_solvers_limits_names_its_key(tmp_path, text, key):
+    from spanbo.defaults import rule
+
+    cfg = tmp_path / "plate.toml"
+    cfg.write_text("[objective]\nkind = 'plate'\n" + text.replace("[variables]", "\n[variables]"))
+    t0 = time.time()
+    line = one_line_exit_2(cli("optimize", cfg, "--out", tmp_path / "run", "--quiet"))
+    assert line.startswith(f"error: {key}: "), line
+    name = key.split(".")[1]
+    assert rule(name) in line  # the solver's own limit, read through the binding
+    assert not (tmp_path / "run").exists() and time.time() - t0 < 2.0

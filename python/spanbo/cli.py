@@ -13,6 +13,7 @@ import click
 
 from . import __version__
 from .config import MAX_THREADS, MAX_WORKERS, ConfigError
+from .defaults import RESOLUTION, RESOLUTIONS, plate_default
 
 
 class BadInput(click.ClickException):
@@ -334,7 +335,7 @@ def _check_spec_flags(spec) -> None:
         if flag is None:
             raise BadInput(str(e)) from None
         value, _, reason = e.what.partition(": ")
-        # the CLI's design box is [0, max(1, A)] x [0, max(1, k)]: only 0 bounds it
+        # the solver widens the CLI's design box to hold A and k: only 0 bounds them
         reason = reason.replace("in [0, design_amplitude_max]", "a number >= 0")
         reason = reason.replace("in [0, design_k_max]", "a number >= 0")
         raise BadInput(f"{flag}: {reason} (got {value})") from None
@@ -375,20 +376,28 @@ def _solver_progress(quiet: bool, total_hint: int | None = None):
 @click.option("--k", "k", type=float, required=True, help="Reduced frequency k.")
 @click.option(
     "--resolution",
-    type=click.Choice(["quick", "standard", "fine"]),
-    default="quick",
+    type=click.Choice(RESOLUTIONS),
+    default=RESOLUTION,
     show_default=True,
     help="h = 0.08, 0.04, 0.02 around the plate.",
 )
-@click.option("--aoa", type=float, default=25.0, show_default=True, help="Angle of attack (deg).")
-@click.option("--re", type=float, default=300.0, show_default=True, help="Reynolds number.")
+@click.option(
+    "--aoa",
+    type=float,
+    default=plate_default("aoa"),
+    show_default=True,
+    help="Angle of attack (deg).",
+)
+@click.option(
+    "--re", type=float, default=plate_default("re"), show_default=True, help="Reynolds number."
+)
 @click.option(
     "--t-end", type=float, default=None, help="End time (default: transient + whole periods)."
 )
 @click.option(
     "--t-skip",
     type=float,
-    default=10.0,
+    default=plate_default("t_skip"),
     show_default=True,
     help="Start-up transient left out of the means.",
 )
@@ -466,8 +475,6 @@ def evaluate(
         re=re,
         t_end=t_end,
         t_skip=t_skip,
-        design_a_max=max(1.0, amplitude),
-        design_k_max=max(1.0, k),
     )
     _check_spec_flags(spec)
     bar, update = _solver_progress(quiet)
@@ -531,7 +538,7 @@ def evaluate(
 @main.command()
 @click.option(
     "--resolution",
-    type=click.Choice(["quick", "standard", "fine"]),
+    type=click.Choice(RESOLUTIONS),
     default="standard",
     show_default=True,
 )
@@ -562,8 +569,8 @@ def bench(resolution, steps, amplitude, k, cache_dir, as_json):
     spec = PlateSpec(A=amplitude, k=k, resolution=resolution, t_end=1e6)
     t0 = time.time()
     cache = FactorCache(cache_dir)
-    factors = cache.load(PlateSimulation.keys(**spec.kwargs())) if cache_dir else []
-    sim = PlateSimulation(**spec.run_kwargs(), factors=factors or None)
+    factors = cache.load(PlateSimulation.keys(spec.case())) if cache_dir else []
+    sim = PlateSimulation(spec.case(), factors=factors or None)
     setup_s = time.time() - t0
     del factors
     cache.save(sim.factors())
@@ -623,7 +630,7 @@ def bench(resolution, steps, amplitude, k, cache_dir, as_json):
 @click.argument("case", type=click.Choice(["plate-re100"]))
 @click.option(
     "--resolution",
-    type=click.Choice(["quick", "standard", "fine"]),
+    type=click.Choice(RESOLUTIONS),
     default="standard",
     show_default=True,
 )
@@ -637,9 +644,7 @@ def validate(case, resolution, aoa, t_end, out, as_json):
     averaged over the last 5 time units (t in [15, 20] by default)."""
     from .validation import run_re100
 
-    rows = run_re100(
-        resolution, list(aoa) or [25.0, 30.0], t_end, out, echo=lambda s: click.echo(s)
-    )
+    rows = run_re100(resolution, list(aoa), t_end, out, echo=lambda s: click.echo(s))
     if as_json:
         click.echo(json.dumps(rows))
 

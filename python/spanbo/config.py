@@ -13,6 +13,15 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, get_args, get_origin, get_type_hints
 
+from .defaults import (
+    RESOLUTION,
+    RESOLUTIONS,
+    design_cover,
+    plate_bounds,
+    plate_default,
+    rule,
+    within,
+)
 
 MF_KINDS = ("forrester-mf", "branin-mf", "hartmann3-mf")
 
@@ -51,11 +60,11 @@ class ObjectiveConfig:
     shell: bool = False
     workdir: str = ""
     sense: str = "max"
-    # plate objective (the flow solver)
-    resolution: str = "quick"
-    aoa: float = 25.0
-    re: float = 300.0
-    periods: int = 0  # 0 = the solver's default
+    # plate objective (the flow solver; defaults and limits are the solver's)
+    resolution: str = RESOLUTION
+    aoa: float = plate_default("aoa")
+    re: float = plate_default("re")
+    periods: int = int(plate_default("periods"))  # 0 = the solver's averaging rule
     cache_dir: str = ""
 
     def validate(self, p: str) -> None:
@@ -74,13 +83,13 @@ class ObjectiveConfig:
         )
         _check(self.sense in ("max", "min"), f"{p}.sense", "must be 'max' or 'min'")
         _check(
-            self.resolution in ("quick", "standard", "fine"),
+            self.resolution in RESOLUTIONS,
             f"{p}.resolution",
-            "must be quick, standard or fine",
+            "must be " + ", ".join(RESOLUTIONS[:-1]) + " or " + RESOLUTIONS[-1],
         )
-        _check(0 <= self.aoa <= 90, f"{p}.aoa", "must be in [0, 90] degrees")
-        _check(math.isfinite(self.re) and self.re > 0, f"{p}.re", "must be > 0 and finite")
-        _check(self.periods >= 0, f"{p}.periods", "must be >= 0")
+        for name in ("aoa", "re", "periods"):
+            value = getattr(self, name)
+            _check(within(name, value), f"{p}.{name}", f"{rule(name)} (got {value:g})")
 
 
 @dataclass(frozen=True)
@@ -340,7 +349,7 @@ def default_variables(obj: ObjectiveConfig) -> tuple[tuple[str, float, float], .
             for n, (lo, hi) in zip(cls.names, cls.default_bounds, strict=True)
         )
     if obj.kind == "plate":
-        return (("A", 0.0, 1.0), ("k", 0.0, 1.0))
+        return tuple((n, lo, hi) for n, (lo, hi) in zip(("A", "k"), plate_bounds(), strict=True))
     return ()
 
 
@@ -433,15 +442,19 @@ def _check_program(obj: ObjectiveConfig, variables) -> None:
 
 
 def _check_plate(obj: ObjectiveConfig, variables) -> None:
-    """The solver accepts the corners of the design box (A and k at both bounds) with
-    this angle of attack, Reynolds number and resolution."""
-    try:
-        from .solver import PlateSpec, SpecError, check_spec
+    """The design box lies within the solver's limits of A and k, and the solver accepts
+    its corners (A and k at both bounds) with this angle of attack, Reynolds number and
+    resolution."""
+    from .solver import PlateSpec, SpecError, check_spec
 
-        check_spec(PlateSpec(A=0.0, k=0.0))
-    except ImportError:  # pragma: no cover - a build without the solver
-        return
     b = {n: (lo, hi) for n, lo, hi in variables}
+    for name in ("A", "k"):
+        lo, hi = b[name]
+        _check(
+            within(name, lo) and within(name, hi),
+            f"variables.{name}",
+            f"[{lo:g}, {hi:g}] leaves the solver's limits: {name} {rule(name)}",
+        )
     keys = {"A": "variables.A", "k": "variables.k", "aoa": "objective.aoa", "re": "objective.re"}
     for a in b["A"]:
         for k in b["k"]:
@@ -451,8 +464,8 @@ def _check_plate(obj: ObjectiveConfig, variables) -> None:
                 resolution=obj.resolution,
                 aoa=obj.aoa,
                 re=obj.re,
-                design_a_max=max(1.0, b["A"][1]),
-                design_k_max=max(1.0, b["k"][1]),
+                periods=obj.periods,
+                **design_cover(b["A"][1], b["k"][1]),
             )
             try:
                 check_spec(spec)

@@ -1,9 +1,67 @@
-"""The configuration `spanbo optimize` runs when given none: the study's campaign at
-the quick resolution (the same as configs/paper-quick.toml, which a test keeps equal)."""
+"""Defaults: the plate case's, read from the flow solver, and the configuration
+`spanbo optimize` runs when given none.
+
+The plate case's defaults and limits (angle of attack, Reynolds number, amplitude,
+frequency, transient, periods, resolution presets) are owned by the solver
+(rust/core/src/case.rs) and read here once through the binding's ``case_spec()``; no
+Python module writes one of them down again.
+
+The default configuration is the study's campaign at the quick resolution (the same as
+configs/paper-quick.toml, which a test keeps equal); the plate's own parameters take the
+solver's defaults.
+"""
 
 from __future__ import annotations
 
+import math
 import tomllib
+
+from ._solver import case_spec
+
+# name -> {default, min, max, min_open, integer, unit, doc, rule}; and "resolution":
+# {default, choices: name -> h, doc}
+CASE: dict = case_spec()
+RESOLUTIONS: tuple[str, ...] = tuple(CASE["resolution"]["choices"])
+RESOLUTION: str = CASE["resolution"]["default"]
+
+
+def plate_default(name: str):
+    """The solver's default of a plate case parameter (None where it derives one)."""
+    return CASE[name]["default"]
+
+
+def plate_bounds() -> tuple[tuple[float, float], tuple[float, float]]:
+    """The plate's default design box: A and k from 0 to the largest values the default
+    time step covers."""
+    return (
+        (CASE["A"]["min"], plate_default("design_a_max")),
+        (CASE["k"]["min"], plate_default("design_k_max")),
+    )
+
+
+def design_cover(a_hi: float, k_hi: float) -> dict[str, float]:
+    """The design space a campaign's time step covers when its box reaches ``a_hi`` and
+    ``k_hi``: that box, and at least the default one, so that every campaign inside the
+    default box shares one time step, hence one cached force system."""
+    return {
+        "design_a_max": max(float(a_hi), plate_default("design_a_max")),
+        "design_k_max": max(float(k_hi), plate_default("design_k_max")),
+    }
+
+
+def within(name: str, value: float) -> bool:
+    """True when the solver's limits of ``name`` hold ``value``."""
+    lim = CASE[name]
+    above = value > lim["min"] if lim["min_open"] else value >= lim["min"]
+    whole = not lim["integer"] or float(value).is_integer()
+    return bool(above and value <= lim["max"] and whole and not math.isnan(value))
+
+
+def rule(name: str) -> str:
+    """The solver's rule for ``name``, as in its own messages (``must be in [0, 45]
+    degrees``)."""
+    return CASE[name]["rule"]
+
 
 DEFAULT_NAME = "paper-quick"
 
@@ -13,8 +71,6 @@ seed = 0
 [objective]
 kind = "plate"
 resolution = "quick"
-aoa = 25.0
-re = 300.0
 
 [variables]
 A = [0.0, 1.0]

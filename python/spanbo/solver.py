@@ -22,9 +22,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ._solver import FactorBuffer, PlateSimulation
+from .defaults import RESOLUTION, plate_default
 from .durable import write_atomic
 
-RESOLUTIONS = ("quick", "standard", "fine")
 CHECKPOINT_NAME = "checkpoint.npz"
 
 
@@ -35,50 +36,36 @@ def default_cache_dir() -> Path:
 
 @dataclass(frozen=True)
 class PlateSpec:
-    """One plate run. ``design_a_max`` and ``design_k_max`` bound the design space the
-    time step is chosen for (every run of a campaign shares one dt, hence one cached
-    force system). ``t_end`` None: the transient ``t_skip`` plus the averaging window
-    (two periods when they fit in ``window``, else one, else the fixed ``window``)."""
+    """One plate run, as the solver's case (``spanbo._solver.case_spec()`` holds every
+    field's default and limits). ``design_a_max`` and ``design_k_max`` bound the design
+    space the time step is chosen for (every run of a campaign shares one dt, hence one
+    cached force system; see ``defaults.design_cover``); the solver widens them to hold
+    the case's own A and k.
+    ``t_end`` None: the transient ``t_skip`` plus the averaging window (two periods when
+    they fit in ``window``, else one, else the fixed ``window``)."""
 
     A: float
     k: float
-    resolution: str = "quick"
-    aoa: float = 25.0
-    re: float = 300.0
-    h: float | None = None
-    design_a_max: float = 1.0
-    design_k_max: float = 1.0
-    t_skip: float = 10.0
-    periods: int = 0
-    window: float = 30.0
-    t_end: float | None = None
+    resolution: str = RESOLUTION
+    aoa: float = plate_default("aoa")
+    re: float = plate_default("re")
+    h: float | None = plate_default("h")
+    design_a_max: float = plate_default("design_a_max")
+    design_k_max: float = plate_default("design_k_max")
+    t_skip: float = plate_default("t_skip")
+    periods: int = int(plate_default("periods"))
+    window: float = plate_default("window")
+    t_end: float | None = plate_default("t_end")
 
-    def kwargs(self) -> dict:
-        return {
-            "a": self.A,
-            "k": self.k,
-            "resolution": self.resolution,
-            "aoa": self.aoa,
-            "re": self.re,
-            "h": self.h,
-            "design_a_max": self.design_a_max,
-            "design_k_max": self.design_k_max,
-        }
-
-    def run_kwargs(self) -> dict:
-        return {
-            **self.kwargs(),
-            "t_skip": self.t_skip,
-            "periods": self.periods,
-            "window": self.window,
-            "t_end": self.t_end,
-        }
+    def case(self) -> dict:
+        """The case as the binding takes it (``PlateSimulation(case)``, ``.keys(case)``)."""
+        return asdict(self)
 
 
 # the solver's names for the parameters it refuses -> PlateSpec's fields
 _SOLVER_NAMES = {
     "A": "A",
-    "design_amplitude_max": "A",
+    "design_a_max": "A",
     "k": "k",
     "design_k_max": "k",
     "aoa": "aoa",
@@ -90,7 +77,7 @@ _SOLVER_NAMES = {
 class SpecError(ValueError):
     """A case the solver refuses. ``param`` is the PlateSpec field at fault (A, k, aoa,
     re, resolution; None when the solver names another) and ``what`` the rest of its
-    message (``"5: must be <= 4 chords"``), so that callers can name their own key."""
+    message (``"5: must be in [0, 4] chords"``), so that callers can name their own key."""
 
     def __init__(self, message: str):
         super().__init__(message)
@@ -102,10 +89,8 @@ class SpecError(ValueError):
 def check_spec(spec: PlateSpec) -> None:
     """Raise :class:`SpecError` when the solver would refuse ``spec`` (a few ms: no
     grid is built)."""
-    from ._solver import PlateSimulation
-
     try:
-        PlateSimulation.keys(**spec.kwargs())
+        PlateSimulation.keys(spec.case())
     except ValueError as e:
         raise SpecError(str(e)) from None
 
@@ -136,8 +121,6 @@ class FactorCache:
         return out
 
     def _read(self, path: Path):
-        from ._solver import FactorBuffer
-
         with open(path, "rb") as fh:
             version = np.lib.format.read_magic(fh)
             if version == (1, 0):
@@ -320,14 +303,12 @@ def run_plate(
     simulation handle (for snapshots). Raises ValueError for a case the solver does not
     accept (CheckpointError for a checkpoint it cannot continue) and
     ``spanbo._solver.SolverError`` when the run blows up."""
-    from ._solver import PlateSimulation
-
     t0 = time.time()
     cache = FactorCache(cache_dir)
-    keys = PlateSimulation.keys(**spec.kwargs()) if cache.path or checkpoint else []
+    keys = PlateSimulation.keys(spec.case()) if cache.path or checkpoint else []
     saved = checkpoint.load(spec, keys) if checkpoint is not None else None
     factors = cache.load(keys) if cache.path else []
-    sim = PlateSimulation(**spec.run_kwargs(), factors=factors or None)
+    sim = PlateSimulation(spec.case(), factors=factors or None)
     setup = dict(sim.setup_info())
     if not setup["from_cache"]:
         cache.save(sim.factors())

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 PUBLISHED_IB = {30.0: {"cl": 0.706, "cd": 0.739}}
+ANGLES = (25.0, 30.0)  # the angles of attack validated by default
 
 
 def tow_tank(quantity: str) -> np.ndarray:
@@ -32,12 +33,12 @@ def tow_tank_at(quantity: str, aoa: float) -> float:
 
 
 def run_re100(
-    resolution: str, aoas: list[float], t_end: float = 20.0, out=None, echo=print
+    resolution: str, aoas: list[float] | None = None, t_end: float = 20.0, out=None, echo=print
 ) -> list[dict]:
     from .solver import PlateSpec, run_plate, write_outputs
 
     rows = []
-    for aoa in aoas:
+    for aoa in aoas or ANGLES:
         spec = PlateSpec(
             A=0.0,
             k=0.0,

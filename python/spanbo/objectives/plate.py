@@ -3,39 +3,49 @@ from one run of spanbo's flow solver."""
 
 from __future__ import annotations
 
+from ..defaults import design_cover, plate_bounds
 from .base import Evaluation, Objective
 
 
 class Plate(Objective):
+    """The plate case's parameters left as None take the solver's defaults (see
+    ``spanbo.defaults``); the design box ``bounds`` (default: the solver's) sets the
+    design space the time step covers."""
+
     names = ("A", "k")
-    default_bounds = ((0.0, 1.0), (0.0, 1.0))
+    default_bounds = plate_bounds()
     optimum = None
 
     def __init__(
         self,
-        resolution: str = "quick",
-        aoa: float = 25.0,
-        re: float = 300.0,
-        periods: int = 0,
+        resolution: str | None = None,
+        aoa: float | None = None,
+        re: float | None = None,
+        periods: int | None = None,
         cache_dir: str | None = None,
         bounds=None,
         t_end: float | None = None,
         checkpoint_dir: str | None = None,
         checkpoint_every_s: float = 300.0,
-        t_skip: float = 10.0,
+        t_skip: float | None = None,
     ):
-        self.t_skip = t_skip
         self.checkpoint_dir = checkpoint_dir
         self.checkpoint_every_s = checkpoint_every_s
-        self.resolution = resolution
-        self.aoa = aoa
-        self.re = re
-        self.periods = periods
         self.cache_dir = cache_dir
-        self.t_end = t_end
-        b = bounds if bounds is not None else self.default_bounds
-        self.design_a_max = max(1.0, float(b[0][1]))
-        self.design_k_max = max(1.0, float(b[1][1]))
+        box = dict(
+            zip(self.names, bounds if bounds is not None else self.default_bounds, strict=True)
+        )
+        case = {
+            "resolution": resolution,
+            "aoa": aoa,
+            "re": re,
+            "periods": periods,
+            "t_skip": t_skip,
+            "t_end": t_end,
+            **design_cover(box["A"][1], box["k"][1]),
+        }
+        # the case without the design point; PlateSpec's defaults are the solver's
+        self.case = {k: v for k, v in case.items() if v is not None}
 
     @classmethod
     def from_config(
@@ -60,18 +70,7 @@ class Plate(Objective):
     def spec(self, x):
         from ..solver import PlateSpec
 
-        return PlateSpec(
-            A=float(x["A"]),
-            k=float(x["k"]),
-            resolution=self.resolution,
-            aoa=self.aoa,
-            re=self.re,
-            design_a_max=self.design_a_max,
-            design_k_max=self.design_k_max,
-            periods=self.periods,
-            t_skip=self.t_skip,
-            t_end=self.t_end,
-        )
+        return PlateSpec(A=float(x["A"]), k=float(x["k"]), **self.case)
 
     def checkpoint(self, spec):
         """Where a run of ``spec`` keeps its state while it runs (None: nowhere), so an
