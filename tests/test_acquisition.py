@@ -2,20 +2,20 @@ import numpy as np
 import pytest
 from scipy.stats import norm
 
-from spanbo.acquisition import Acquisition, default_portfolio
+from spanbo.acquisition import EI, PI, UCB, default_portfolio
 from spanbo.gp import GaussianProcess, GPSettings
 
 
 def test_ei_hand_computed_values():
     # sigma = 1: EI = d Phi(d) + phi(d)
-    ei = Acquisition("EI", 0.0)
+    ei = EI(0.0)
     assert ei.value(0.5, 1.0, 0.0) == pytest.approx(
         0.5 * 0.6914624612740131 + 0.3520653267642995, abs=1e-12
     )
     assert float(ei.value(0.5, 1.0, 0.0)) == pytest.approx(0.6978, abs=5e-5)
     assert float(ei.value(-0.5, 1.0, 0.0)) == pytest.approx(0.1978, abs=5e-5)
     # the margin shifts the incumbent: EI(mu, tau, z) = EI(mu - z, tau, 0)
-    ei1 = Acquisition("EI", 0.1)
+    ei1 = EI(0.1)
     assert float(ei1.value(0.6, 1.0, 0.0)) == pytest.approx(float(ei.value(0.5, 1.0, 0.0)))
     # margin in standardised units: z * margin
     assert float(ei1.value(0.7, 1.0, 0.0, margin=2.0)) == pytest.approx(
@@ -24,15 +24,13 @@ def test_ei_hand_computed_values():
 
 
 def test_pi_and_ucb_hand_computed_values():
-    assert float(Acquisition("PI", 0.0).value(0.5, 1.0, 0.0)) == pytest.approx(0.6914624612740131)
-    assert float(Acquisition("PI", 0.01).value(1.0, 2.0, 0.5)) == pytest.approx(
-        norm.cdf((1.0 - 0.5 - 0.01) / 2.0)
-    )
-    assert float(Acquisition("UCB", 1.5).value(0.2, 0.4, 99.0)) == pytest.approx(0.2 + 1.5 * 0.4)
+    assert float(PI(0.0).value(0.5, 1.0, 0.0)) == pytest.approx(0.6914624612740131)
+    assert float(PI(0.01).value(1.0, 2.0, 0.5)) == pytest.approx(norm.cdf((1.0 - 0.5 - 0.01) / 2.0))
+    assert float(UCB(1.5).value(0.2, 0.4, 99.0)) == pytest.approx(0.2 + 1.5 * 0.4)
 
 
 def test_zero_sigma_limits():
-    ei, pi = Acquisition("EI", 0.0), Acquisition("PI", 0.0)
+    ei, pi = EI(0.0), PI(0.0)
     assert float(ei.value(0.3, 0.0, 0.0)) == pytest.approx(0.3)
     assert float(ei.value(-0.3, 0.0, 0.0)) == 0.0
     assert float(pi.value(0.3, 0.0, 0.0)) == 1.0

@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from .acquisition import portfolio
 from .config import Config, ConfigError, incompatibilities, to_toml
 from .durable import is_temporary, write_atomic
 from .history import History, HistoryDamaged, as_float, check_rows, columns, read_rows
@@ -574,9 +575,7 @@ def load_run(path: str | Path) -> tuple[Config, list[dict], dict]:
         raise ConfigError(f"{rd.run}: damaged configuration ({e})") from None
     # the state first: a running driver appends a row before it saves the state
     state = read_state(rd.state)
-    from .acquisition import default_portfolio
-
-    cols = columns(cfg.names, [m.name for m in default_portfolio()])
+    cols = columns(cfg.names, [m.name for m in portfolio(cfg.optimizer.portfolio)])
     return cfg, reconcile(rd, cols, state, repair=False), state
 
 

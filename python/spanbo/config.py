@@ -13,6 +13,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, get_args, get_origin, get_type_hints
 
+from .acquisition import DEFAULT_PORTFOLIO, portfolio
 from .defaults import (
     RESOLUTION,
     RESOLUTIONS,
@@ -124,6 +125,7 @@ class OptimizerConfig:
     starts: int = 5
     duplicate_tol: float = 1e-4
     fantasy: str = "believer"  # pending points in parallel runs: believer or liar
+    portfolio: tuple[str, ...] = DEFAULT_PORTFOLIO  # the hedge's members, by name
 
     def validate(self, p: str) -> None:
         _check(
@@ -157,6 +159,10 @@ class OptimizerConfig:
         _check(1 <= self.starts <= 100, f"{p}.starts", "must be in [1, 100]")
         _check(0 <= self.duplicate_tol < 0.5, f"{p}.duplicate_tol", "must be in [0, 0.5)")
         _check(self.fantasy in ("believer", "liar"), f"{p}.fantasy", "must be 'believer' or 'liar'")
+        try:
+            portfolio(self.portfolio)
+        except ValueError as e:
+            raise ConfigError(f"{p}.portfolio: {e}") from None
 
 
 @dataclass(frozen=True)
@@ -250,7 +256,7 @@ class Config:
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["variables"] = {n: [lo, hi] for n, lo, hi in self.variables}
-        for sec in ("plots",):
+        for sec in ("optimizer", "plots"):
             for k, v in d[sec].items():
                 if isinstance(v, tuple):
                     d[sec][k] = list(v)
@@ -519,6 +525,15 @@ RESUMABLE = {
 }
 
 
+def _default(sec: str, key: str) -> Any:
+    """The default of ``sec.key`` as ``Config.to_dict`` writes it (None if unknown)."""
+    cls = SECTIONS.get(sec)
+    f = {f.name: f for f in fields(cls)}.get(key) if cls else None
+    if f is None or f.default is dataclasses.MISSING:
+        return None
+    return list(f.default) if isinstance(f.default, tuple) else f.default
+
+
 def incompatibilities(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
     """Keys whose values differ between a stored and a new resolved config and that
     define the study (so a run cannot be resumed with them changed)."""
@@ -530,6 +545,8 @@ def incompatibilities(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
             for k in sorted(set(a) | set(b)):
                 if (sec, "*") in RESUMABLE or (sec, k) in RESUMABLE:
                     continue
+                if k not in a and b.get(k) == _default(sec, k):
+                    continue  # a key added since the run began, at its default
                 if a.get(k) != b.get(k):
                     out.append(f"{sec}.{k} ({a.get(k)!r} -> {b.get(k)!r})")
         elif a != b:

@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .acquisition import Acquisition, default_portfolio
+from .acquisition import Acquisition, portfolio
 from .config import Config
 from .doe import optimal_lhs
 from .gp import GaussianProcess, GPSettings, Hyper
@@ -70,10 +70,12 @@ class Optimizer:
     """Hedged Bayesian optimisation over ``cfg.bounds`` (maximisation)."""
 
     def __init__(self, cfg: Config, members: tuple[Acquisition, ...] | None = None):
+        """``members``: the portfolio (default: the one ``cfg.optimizer.portfolio``
+        names)."""
         self.cfg = cfg
         self.bounds = cfg.bounds
         self.dim = len(self.bounds)
-        self.members = members or default_portfolio()
+        self.members = members or portfolio(cfg.optimizer.portfolio)
         o = cfg.optimizer
         self.gp_settings = GPSettings(
             kernel=o.kernel,

@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .acquisition import Acquisition, default_portfolio
+from .acquisition import EI, Acquisition, default_portfolio
 from .doe import optimal_lhs
 from .gp import GPSettings
 from .hedge import Hedge
@@ -45,7 +45,7 @@ from .mfgp import MultiFidelityGP
 from .optim import MaximiserSettings, maximise_all, maximise_mean
 
 _FIT, _SOBOL, _DRAW, _MEAN, _FINAL = 1, 2, 3, 4, 5  # purposes of the derived generators
-EI0 = Acquisition("EI", 0.0)
+EI0 = EI(0.0)
 
 
 def initial_sizes(dim: int, budget: float, levels: int) -> tuple[int, ...]:

@@ -1,9 +1,11 @@
 """Global maximisation of acquisition functions over the box.
 
 Each member is evaluated on a scrambled Sobol set (one posterior prediction shared by
-all members), the best few distinct points start L-BFGS-B with the analytic gradient,
-and the best local optimum that is not a duplicate of an already evaluated or pending
-point is the member's candidate.
+all members), the best few distinct points start L-BFGS-B with the analytic gradient
+(members with ``polish = False`` skip this), and the best local optimum that is not a
+duplicate of an already evaluated or pending point is the member's candidate. A
+randomised member draws (``Acquisition.drawn``) from the same generator after the
+Sobol set, so the deterministic members see the same points whatever the portfolio.
 """
 
 from __future__ import annotations
@@ -59,6 +61,7 @@ def maximise_all(
     cands = np.empty((len(members), gp.dim))
     values = np.empty(len(members))
     for j, acq in enumerate(members):
+        acq = acq.drawn(gp, raw, rng)
         vals = acq.value(mu, sd, tau, margin)
         order = np.argsort(-vals, kind="stable")
         starts = []
@@ -75,7 +78,7 @@ def maximise_all(
             return -v, -g
 
         results = []
-        for x0 in starts:
+        for x0 in starts if acq.polish else ():
             res = minimize(neg, x0, jac=True, method="L-BFGS-B", bounds=bounds)
             x = np.clip(res.x, lo, hi)
             results.append((-float(res.fun), x))
