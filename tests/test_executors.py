@@ -10,9 +10,16 @@ import time
 import numpy as np
 import pytest
 
+from spanbo import executors
 from spanbo.campaign import Campaign
 from spanbo.config import from_dict
-from spanbo.executors import ProcessExecutor, make_executor, threads_per_worker
+from spanbo.executors import (
+    Executor,
+    InlineExecutor,
+    ProcessExecutor,
+    make_executor,
+    threads_per_worker,
+)
 
 SLOW_COSINE = (
     f'{sys.executable} -c "import time, math; t0 = time.time(); time.sleep({{delay}}); '
@@ -37,11 +44,40 @@ def _cfg(kind="local", workers=2, initial=8, iterations=4, delay=0.3, retries=1,
     )
 
 
-def test_threads_per_worker_respects_the_cores():
-    assert threads_per_worker(1) * 1 <= os.cpu_count()
-    assert threads_per_worker(2) * 2 <= max(2, os.cpu_count())
-    assert threads_per_worker(64) == 1
-    assert threads_per_worker(2, 3) == 3
+@pytest.mark.parametrize("n_cores", [1, 2, 3, 8, 12])
+def test_threads_per_worker_divides_the_cores(monkeypatch, n_cores):
+    monkeypatch.setattr(executors, "cores", lambda: n_cores)
+    for workers in range(1, 2 * n_cores + 2):
+        t = threads_per_worker(workers)
+        assert t == max(1, n_cores // workers), (workers, t)
+        if workers <= n_cores:
+            # workers x threads fits the cores, and one more thread each would not
+            assert workers * t <= n_cores < workers * (t + 1)
+        else:
+            assert t == 1
+    assert threads_per_worker(2, 3) == 3  # an explicit count is kept
+    assert threads_per_worker(1) == n_cores
+
+
+def test_every_executor_follows_the_protocol():
+    inline = InlineExecutor()
+    pool = ProcessExecutor(2)
+    try:
+        for ex in (inline, pool, make_executor(_cfg(workers=1)), make_executor(_cfg(workers=2))):
+            assert isinstance(ex, Executor), type(ex).__name__
+    finally:
+        pool.shutdown()
+
+    class NoWait:
+        capacity = 1
+
+        def submit(self, objective, x):
+            return 0
+
+        def shutdown(self):
+            pass
+
+    assert not isinstance(NoWait(), Executor)
 
 
 def _max_in_flight(log):
@@ -86,7 +122,7 @@ class _Killer(threading.Thread):
 def test_process_pool_survives_a_killed_worker(tmp_path):
     cfg = _cfg(workers=2, initial=6, iterations=2, delay=0.8)
     ex = make_executor(cfg)
-    assert isinstance(ex, ProcessExecutor)
+    assert isinstance(ex, ProcessExecutor) and isinstance(ex, Executor)
     camp = Campaign(cfg, tmp_path / "run", progress=False)
     killer = _Killer(lambda: list(ex._pool._processes), 1.5)
     killer.start()
@@ -102,6 +138,7 @@ def test_dask_local_cluster_finishes_after_a_worker_is_killed(tmp_path):
     pytest.importorskip("distributed")
     cfg = _cfg(kind="dask", workers=2, initial=6, iterations=3, delay=0.8, retries=2)
     ex = make_executor(cfg)
+    assert isinstance(ex, Executor)
 
     def worker_pids():
         return sorted(ex.client.run(os.getpid).values())

@@ -29,7 +29,7 @@ def test_short_plate_run_is_divergence_free_and_cache_reproduces_it(tmp_path):
 
 
 def test_cache_skips_damaged_entries(tmp_path):
-    keys = _solver.PlateSimulation.keys(0.5, 0.5, "quick")
+    keys = _solver.PlateSimulation.keys({"A": 0.5, "k": 0.5, "resolution": "quick"})
     assert len(keys) >= 1 and all(len(k) > 16 for k in keys)
     (tmp_path / f"{keys[0]}.npy").write_bytes(b"not an array")
     assert FactorCache(tmp_path).load(keys) == []
@@ -38,16 +38,22 @@ def test_cache_skips_damaged_entries(tmp_path):
 @pytest.mark.parametrize(
     "kw,needle",
     [
-        (dict(a=-0.1, k=0.5), "A = -0.1"),
-        (dict(a=0.5, k=-1.0), "k = -1"),
-        (dict(a=0.5, k=0.5, h=0.3), "too coarse"),
-        (dict(a=0.5, k=0.5, resolution="ultra"), "resolution"),
-        (dict(a=0.5, k=0.5, re=-5.0), "re = -5"),
+        (dict(A=-0.1, k=0.5), "A = -0.1"),
+        (dict(A=0.5, k=-1.0), "k = -1"),
+        (dict(A=0.5, k=0.5, h=0.3), "too coarse"),
+        (dict(A=0.5, k=0.5, resolution="ultra"), "resolution"),
+        (dict(A=0.5, k=0.5, re=-5.0), "re = -5"),
+        (dict(A=0.5, k=0.5, periods=-1), "periods = -1"),
+        (dict(A=0.5, k=0.5, aoa=60.0), "aoa = 60: must be in \\[0, 45\\] degrees"),
+        (dict(A=0.5, k=0.5, design_a_max=5.0), "design_a_max = 5"),
+        (dict(A=0.5, k=0.5, bogus=1.0), "bogus: not a plate case parameter"),
     ],
 )
 def test_cases_the_solver_cannot_run_are_value_errors(kw, needle):
     with pytest.raises(ValueError, match=needle):
-        _solver.PlateSimulation(**kw, t_skip=0.1, t_end=0.2)
+        _solver.PlateSimulation({**kw, "t_skip": 0.1, "t_end": 0.2})
+    with pytest.raises(ValueError, match=needle):
+        _solver.PlateSimulation.keys(kw)
 
 
 def test_plate_objective_records_solver_failures(monkeypatch):
@@ -131,7 +137,11 @@ def test_stationary_plate_averages_over_what_the_run_has():
     res, _ = run_plate(PlateSpec(A=0.0, k=0.0, **SHORT), None)
     assert res.summary["n_periods"] == 0 and res.power == 0.0
     assert res.summary["t0"] == pytest.approx(0.25 - (0.25 - 0.1), abs=res.dt)
-    assert res.pf is None or res.pf > 0
+    # the impulsive start pushes the plate downstream and up (as in rust tests/ib_fluid.rs),
+    # so PF is defined, and without motion it is mean(C_L)^1.5 / mean(C_D)
+    assert res.cl > 0 and res.cd > 0, (res.cl, res.cd)
+    assert res.summary["pf_undefined"] is None
+    assert res.pf == pytest.approx(res.cl**1.5 / res.cd, rel=1e-12)
 
 
 def _interrupt_after(steps):

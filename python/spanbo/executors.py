@@ -1,16 +1,42 @@
-"""Executors: where evaluations run. Each has ``capacity`` (evaluations in flight),
-``submit(objective, x) -> handle``, ``wait_any(handles) -> [(handle, Evaluation)]`` and
-``shutdown()``. A worker that dies or an evaluation that raises becomes a failed
+"""Executors: where evaluations run. The protocol every executor follows is
+:class:`Executor`. A worker that dies or an evaluation that raises becomes a failed
 :class:`Evaluation` with its reason; the campaign goes on."""
 
 from __future__ import annotations
 
 import os
 import signal
+from collections.abc import Hashable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
+from typing import Protocol, runtime_checkable
 
 from .objectives.base import Evaluation, Objective
+
+
+@runtime_checkable
+class Executor(Protocol):
+    """What the campaign asks of an executor (:class:`InlineExecutor`,
+    :class:`ProcessExecutor`, ``dask_executor.DaskExecutor``).
+
+    * ``capacity``: how many evaluations may be in flight at once.
+    * ``submit(objective, x)``: start evaluating ``objective`` at ``x`` (variable name
+      -> value); returns a handle, hashable and unique to this evaluation.
+    * ``wait_any(handles)``: block until at least one of ``handles`` (all in flight)
+      has finished; returns ``(handle, Evaluation)`` for each one that did. It never
+      raises for a failed evaluation: a worker that died, a timeout or an exception is
+      a failed ``Evaluation`` with its reason.
+    * ``shutdown()``: stop; evaluations still in flight are stopped (a plate run saves
+      its checkpoint first) and no worker outlives the call's return for long.
+    """
+
+    capacity: int
+
+    def submit(self, objective: Objective, x: dict[str, float]) -> Hashable: ...
+
+    def wait_any(self, handles: list) -> list[tuple[Hashable, Evaluation]]: ...
+
+    def shutdown(self) -> None: ...
 
 
 def cores() -> int:
