@@ -2,7 +2,7 @@
 export OMP_NUM_THREADS ?= 1
 export OPENBLAS_NUM_THREADS ?= 1
 
-.PHONY: dev test lint fmt bench validate
+.PHONY: dev test slow lint fmt bench validate
 
 dev:            ## editable install (rebuilds the Rust extension)
 	pip install -e ".[dev]"
@@ -10,6 +10,9 @@ dev:            ## editable install (rebuilds the Rust extension)
 test:           ## the CI suite: pytest + cargo test
 	python -m pytest -q tests
 	cargo test --release
+
+slow:           ## the solver's asserting validation against published values (10-15 min)
+	cargo test --release --test ib_fluid re100 -- --ignored --nocapture
 
 lint:
 	ruff check python tests
