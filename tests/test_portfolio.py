@@ -42,8 +42,8 @@ def test_names_map_to_members_and_back():
     [
         (["EI0", "XYZ1"], "unknown acquisition 'XYZ1'"),
         (["EI0", "EI0.0"], "appears twice"),
-        (["UCBx"], "is not a number"),
-        (["UCBinf"], "finite"),
+        (["UCB1.2.3"], "is not a number"),
+        (["UCB1e999"], "finite"),
         ([], "at least one member"),
     ],
 )
