@@ -68,6 +68,8 @@ MALFORMED = [
     "[plots]\nsnapshots = [-1]\n",
     "[plots]\nsnapshots = 3\n",
     "[plots]\nenabled = 'yes'\n",
+    "[plots]\nflow_picture = true\n",
+    "[plots]\nflow_picture = 'yes'\n",
     "[variables]\nx1 = [1.0, -1.0]\nx2 = [-1.0, 1.0]\n",
     "[variables]\nx1 = [0.0, 0.0]\nx2 = [-1.0, 1.0]\n",
     "[variables]\nx1 = [-1e308, 1e308]\nx2 = [-1.0, 1.0]\n",

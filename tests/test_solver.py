@@ -96,7 +96,8 @@ def test_evaluate_cli_json_outputs_and_snapshot(tmp_path):
     assert "C_D =" in p.stdout and "PF" in p.stdout
     forces = np.loadtxt(out / "forces.csv", delimiter=",", skiprows=1)
     assert forces.shape == (res["steps"], 4)
-    assert (out / "flow.vtk").read_bytes().startswith(b"# vtk DataFile")
+    assert (out / "flow.pvd").read_text().startswith('<?xml version="1.0"?>')
+    assert (out / "plate.pvd").exists() and not (out / "flow.vtk").exists()
     meta = json.loads((out / "run.json").read_text())
     assert meta["case"]["A"] == 0.8
     assert (out / "forces.png").stat().st_size > 10_000

@@ -557,7 +557,28 @@ class Campaign:
                 from .plots import plot_run
 
                 plot_run(self.out.path)
+                if self.cfg.plots.flow_picture and bx is not None:
+                    self._flow_picture(res)
         return res
+
+    def _flow_picture(self, res: Result) -> None:
+        """figures/flow_best.png: the vortex system at the best evaluated point, from
+        one more flow simulation of it (a campaign keeps no flow fields; the solver is
+        deterministic, so this is the evaluated flow again)."""
+        from .defaults import PICTURE_REGION
+        from .flow import flow_box
+        from .flowpicture import draw_flow
+        from .solver import run_plate
+
+        x = ", ".join(f"{k} = {v:.4g}" for k, v in res.best_x.items())
+        if self.progress:
+            print(f"flow picture: running the best point ({x}) once more", file=sys.stderr)
+        spec = self.objective.spec(res.best_x)
+        run, sim = run_plate(spec, self.objective.cache_dir)
+        self.out.figures.mkdir(parents=True, exist_ok=True)
+        pf = "undefined" if run.pf is None else f"{run.pf:.4f}"
+        title = f"best point: {x}, PF {pf}"
+        draw_flow(flow_box(sim, spec, PICTURE_REGION), self.out.figures / "flow_best.png", title)
 
 
 def load_run(path: str | Path) -> tuple[Config, list[dict], dict]:

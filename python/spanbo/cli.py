@@ -13,6 +13,7 @@ import click
 
 from . import __version__
 from .config import MAX_THREADS, MAX_WORKERS, ConfigError
+from .defaults import SNAPSHOT_EVERY
 
 
 class BadInput(click.ClickException):
@@ -408,7 +409,21 @@ def _solver_progress(quiet: bool, total_hint: int | None = None):
 @click.option(
     "--snapshot",
     is_flag=True,
-    help="With --out: also flow.vtk (Q, vorticity, velocity on the uniform box) for ParaView.",
+    help="With --out: the flow (Q, vorticity, velocity on the uniform box, .vti) and the "
+    "plate (.vtp) every --snapshot-every time units and at the end, indexed by flow.pvd "
+    "and plate.pvd, for ParaView.",
+)
+@click.option(
+    "--snapshot-every",
+    type=click.FloatRange(min=0.0, min_open=True, max=1e6),
+    default=None,
+    help=f"With --snapshot: time units between snapshots [default: {SNAPSHOT_EVERY:g}].",
+)
+@click.option(
+    "--picture",
+    is_flag=True,
+    help="With --out: flow.png, the vortex system at the end (a Q iso-surface coloured "
+    "by spanwise vorticity, with the plate).",
 )
 @click.option(
     "--cache-dir",
@@ -430,13 +445,25 @@ def evaluate(
     out,
     checkpoint_every,
     snapshot,
+    snapshot_every,
+    picture,
     cache_dir,
     quiet,
     as_json,
 ):
     """One flow simulation of the plate: forces and power factor."""
     if snapshot and not out:
-        raise BadInput("--snapshot: needs --out DIR (where flow.vtk is written)")
+        raise BadInput("--snapshot: needs --out DIR (where the flow files are written)")
+    if picture and not out:
+        raise BadInput("--picture: needs --out DIR (where flow.png is written)")
+    if snapshot_every is not None and not snapshot:
+        raise BadInput("--snapshot-every: only with --snapshot")
+    if picture:
+        from .flowpicture import missing_library
+
+        if missing := missing_library():
+            raise BadInput(f"--picture: {missing}")
+    from .flow import FLOW_DIR, FLOW_PVD, PLATE_PVD, SnapshotSeries
     from .solver import (
         CHECKPOINT_NAME,
         RunCheckpoint,
@@ -444,7 +471,6 @@ def evaluate(
         run_plate,
         sigterm_as_exit,
         write_outputs,
-        write_snapshot,
     )
 
     checkpoint = None
@@ -455,7 +481,9 @@ def evaluate(
         held = set()
         if outp.exists():
             held = {f.name for f in outp.iterdir() if not f.name.startswith(".")}
-        if held - {CHECKPOINT_NAME}:
+        # an interrupted run leaves its checkpoint and the snapshots taken so far
+        resumable = {CHECKPOINT_NAME, FLOW_DIR, FLOW_PVD, PLATE_PVD}
+        if held and (CHECKPOINT_NAME not in held or held - resumable):
             raise BadInput(f"--out: {outp} is not empty")
         checkpoint = RunCheckpoint(outp / CHECKPOINT_NAME, 60.0 * checkpoint_every)
     spec = _spec_or_exit(
@@ -470,11 +498,19 @@ def evaluate(
         design_k_max=max(1.0, k),
     )
     _check_spec_flags(spec)
+    series = None
+    if snapshot:
+        every = SNAPSHOT_EVERY if snapshot_every is None else snapshot_every
+        series = SnapshotSeries(out, every, spec)
     bar, update = _solver_progress(quiet)
     try:
         with sigterm_as_exit():
             res, sim = run_plate(
-                spec, cache_dir or default_cache_dir(), update, checkpoint=checkpoint
+                spec,
+                cache_dir or default_cache_dir(),
+                update,
+                checkpoint=checkpoint,
+                snapshots=series,
             )
     except ValueError as e:
         raise BadInput(str(e)) from None
@@ -495,8 +531,15 @@ def evaluate(
         from .plots import force_histories
 
         force_histories([Path(out)], Path(out) / "forces.png")
-        if snapshot:
-            write_snapshot(Path(out) / "flow.vtk", sim)
+        if picture:
+            from .defaults import PICTURE_REGION
+            from .flow import flow_box
+            from .flowpicture import draw_flow
+
+            title = f"A = {amplitude:g}, k = {k:g}, {resolution} grid"
+            if not quiet:
+                click.echo(f"drawing {Path(out) / 'flow.png'}", err=True)
+            draw_flow(flow_box(sim, spec, PICTURE_REGION), Path(out) / "flow.png", title)
         checkpoint.remove()
     resumed = res.setup.get("resumed_at_step")
     if resumed is not None:

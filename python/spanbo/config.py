@@ -193,6 +193,7 @@ class PlotsConfig:
     snapshots: tuple[int, ...] = (0, 5, 10, 15)
     resolution: int = 60
     contrast_grids: tuple[int, ...] = (9, 17)
+    flow_picture: bool = False
 
     def validate(self, p: str) -> None:
         _check(all(s >= 0 for s in self.snapshots), f"{p}.snapshots", "must be >= 0")
@@ -379,6 +380,12 @@ def from_dict(raw: dict[str, Any]) -> Config:
             _check_program(obj, kw["variables"])
     if obj.kind == "plate":
         _check_plate(obj, kw["variables"])
+    if kw.get("plots", PlotsConfig()).flow_picture:
+        _check(obj.kind == "plate", "plots.flow_picture", "only for objective.kind = 'plate'")
+        from .flowpicture import missing_library
+
+        missing = missing_library()
+        _check(missing is None, "plots.flow_picture", str(missing))
     return Config(**kw)
 
 

@@ -311,12 +311,15 @@ def run_plate(
     progress=None,
     chunk_seconds: float = 0.5,
     checkpoint: RunCheckpoint | None = None,
+    snapshots=None,
 ) -> tuple[PlateResult, object]:
     """Runs one plate simulation to its end time. ``progress(steps_done, total, info)``
     is called after every chunk. With ``checkpoint``, a saved state of the same case is
     continued from, the state is saved every ``checkpoint.every_s`` seconds and when
     the run is interrupted (KeyboardInterrupt, SystemExit), and the file is left for
-    the caller to remove once the results are safe. Returns the result and the
+    the caller to remove once the results are safe. With ``snapshots`` (a
+    :class:`spanbo.flow.SnapshotSeries`), the run stops at every step a snapshot is due
+    and writes it. Returns the result and the
     simulation handle (for snapshots). Raises ValueError for a case the solver does not
     accept (CheckpointError for a checkpoint it cannot continue) and
     ``spanbo._solver.SolverError`` when the run blows up."""
@@ -345,14 +348,19 @@ def run_plate(
     chunk = 2
     total = sim.total_steps
     last_save = time.time()
+    if snapshots is not None:
+        snapshots.start(sim)
     try:
         while sim.remaining > 0:
+            n = chunk if snapshots is None else min(chunk, snapshots.steps_to_next(sim))
             c0 = time.time()
-            info = sim.advance(chunk)
+            info = sim.advance(n)
             spent = time.time() - c0
+            if snapshots is not None:
+                snapshots.after_steps(sim)
             if progress is not None:
                 progress(sim.steps, total, info)
-            chunk = int(max(1, min(500, chunk * chunk_seconds / max(spent, 1e-3))))
+            chunk = int(max(1, min(500, n * chunk_seconds / max(spent, 1e-3))))
             if checkpoint is not None and time.time() - last_save >= checkpoint.every_s:
                 checkpoint.save(sim, spec, keys, before + time.time() - t0)
                 last_save = time.time()
@@ -406,53 +414,6 @@ def write_outputs(out: Path, spec: PlateSpec, res: PlateResult, extra: dict | No
         **(extra or {}),
     }
     (out / "run.json").write_text(json.dumps(meta, indent=1, default=float))
-
-
-def write_snapshot(path: Path, sim) -> Path:
-    """The flow on the uniform box around the plate as a VTK structured-points file
-    (ParaView opens it): velocity, vorticity and the Q criterion
-    Q = (|Omega|^2 - |S|^2) / 2, from central differences of the cell-centred velocity."""
-    xs = [np.asarray(a) for a in sim.axes()]
-    n = [len(a) - 1 for a in xs]
-    u = np.asarray(sim.cell_velocity()).reshape(3, n[2], n[1], n[0])
-    h = float(sim.setup_info()["h"])
-    sl = []
-    centres = []
-    for d in range(3):
-        w = np.diff(xs[d])
-        uni = np.flatnonzero(np.abs(w - h) < 1e-9 * h)
-        sl.append(slice(uni.min(), uni.max() + 1))
-        centres.append(0.5 * (xs[d][:-1] + xs[d][1:]))
-    ub = u[:, sl[2], sl[1], sl[0]]
-    grads = np.empty((3, 3) + ub.shape[1:])
-    for i in range(3):
-        gz, gy, gx = np.gradient(ub[i], h)
-        grads[i] = [gx, gy, gz]
-    sym = 0.5 * (grads + grads.transpose(1, 0, 2, 3, 4))
-    anti = 0.5 * (grads - grads.transpose(1, 0, 2, 3, 4))
-    qcrit = 0.5 * (np.sum(anti**2, axis=(0, 1)) - np.sum(sym**2, axis=(0, 1)))
-    vort = np.stack(
-        [grads[2, 1] - grads[1, 2], grads[0, 2] - grads[2, 0], grads[1, 0] - grads[0, 1]]
-    )
-    nz, ny, nx = qcrit.shape
-    origin = [centres[0][sl[0]][0], centres[1][sl[1]][0], centres[2][sl[2]][0]]
-    path = Path(path)
-    with open(path, "wb") as f:
-        hdr = (
-            f"# vtk DataFile Version 3.0\nspanbo flow snapshot t = {sim.time:.4f}\nBINARY\n"
-            f"DATASET STRUCTURED_POINTS\nDIMENSIONS {nx} {ny} {nz}\n"
-            f"ORIGIN {origin[0]} {origin[1]} {origin[2]}\nSPACING {h} {h} {h}\n"
-            f"POINT_DATA {nx * ny * nz}\n"
-        )
-        f.write(hdr.encode())
-        f.write(b"SCALARS Q float 1\nLOOKUP_TABLE default\n")
-        f.write(qcrit.astype(">f4").tobytes())
-        f.write(b"\nVECTORS vorticity float\n")
-        f.write(np.moveaxis(vort, 0, -1).astype(">f4").tobytes())
-        f.write(b"\nVECTORS velocity float\n")
-        f.write(np.moveaxis(ub, 0, -1).astype(">f4").tobytes())
-        f.write(b"\n")
-    return path
 
 
 def peak_rss_mb() -> float:
