@@ -41,7 +41,7 @@ SNAPSHOT_EVERY = 1.0
 
 # `spanbo evaluate --picture`: the Q iso-surface's level, a fraction of this percentile
 # of Q over the box's points more than two cells from the plate
-PICTURE_Q_FRACTION = 0.25
+PICTURE_Q_FRACTION = 1.5
 PICTURE_Q_PERCENTILE = 99.0
 # and the region it shows, (lo, hi) in chords in the plate's frame (leading edge at the
 # origin): the uniform box's flow and the stretched cells' around it, at spacing h

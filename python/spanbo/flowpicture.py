@@ -21,6 +21,7 @@ from .flow import FlowBox, plate_quads
 
 MAX_TRIANGLES = 60_000  # a coarser marching step above this, so drawing stays quick
 INSTALL_HINT = "pip install 'spanbo[picture]'"
+VIEW = (35.0, -55.0)  # elevation and azimuth (degrees) of the camera, y up
 
 
 def missing_library() -> str | None:
@@ -119,7 +120,7 @@ def draw_flow(box: FlowBox, path: str | Path, title: str = "") -> Path:
     ax.set_ylim(lo[1], hi[1])
     ax.set_zlim(lo[2], hi[2])
     ax.set_box_aspect([hi[d] - lo[d] for d in range(3)])
-    ax.view_init(elev=28, azim=-125, vertical_axis="y")
+    ax.view_init(elev=VIEW[0], azim=VIEW[1], vertical_axis="y")
     ax.set_xlabel("x / c (free stream)")
     ax.set_ylabel("y / c")
     ax.set_zlabel("z / c (span)")
