@@ -99,6 +99,8 @@ MALFORMED = [
     CMD + "command = 'echo {x}'\nsense = 'up'" + ONE_VAR,
     CMD + "command = 'echo {x}'\nshell = 'true'" + ONE_VAR,
     CMD + "command = 'echo {x}'\nkey = 3" + ONE_VAR,
+    "[objective]\nkind = 'python'" + ONE_VAR,
+    "[objective]\nkind = 'python'\nfunction = 'mymodule:f'" + ONE_VAR,
     "[objective]\nkind = 3\n",
     "[objective]\nkind = 'rosenbrock'\n",
     "[objective]\nkind = 'plate'\naoa = 60.0\n",

@@ -22,7 +22,6 @@ import socket
 import sys
 import time
 import traceback
-from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -34,6 +33,7 @@ from .durable import is_temporary, write_atomic
 from .history import History, HistoryDamaged, as_float, check_rows, columns, read_rows
 from .loop import STATE_VERSION, Optimizer, Proposal
 from .objectives import ANALYTIC, Command, Evaluation, Objective
+from .result import Result, record
 from .runlock import LOCK_NAME, Locked, RunLock
 
 
@@ -61,6 +61,11 @@ def make_objective(cfg: Config, out: Path | None = None) -> Objective:
             cfg.bounds.tolist(),
             str(run / "ib-cache") if run else None,
             str(run / "checkpoints") if run else None,
+        )
+    if o.kind == "python":
+        raise ConfigError(
+            f"objective.kind: 'python' ({o.function}): a campaign of a Python function "
+            "runs from Python, which passes the function (spanbo.Campaign, spanbo.maximize)"
         )
     raise ConfigError(f"objective.kind: unknown objective {o.kind!r}")
 
@@ -101,23 +106,6 @@ def versions() -> dict[str, str]:
     except ImportError:
         pass
     return out
-
-
-@dataclass
-class Result:
-    best_x: dict[str, float] | None
-    best_value: float | None
-    evaluations: int
-    failed: int
-    iterations: int
-    predicted_x: dict[str, float] | None
-    predicted_mean: float | None
-    predicted_sd: float | None
-    wall_s: float
-    out: str | None
-
-    def to_dict(self) -> dict:
-        return dict(self.__dict__)
 
 
 class RunDir:
@@ -329,20 +317,50 @@ def _rebuilt_row(p: dict, o: dict, names, members, cols) -> dict:
 
 
 class Campaign:
-    """Runs a configured optimisation, optionally durable in a run directory."""
+    """Runs an optimisation, optionally durable in a run directory.
+
+    ``Campaign(cfg, run_dir)`` runs a :class:`Config` (what ``spanbo optimize`` runs).
+    ``Campaign(objective, run_dir, bounds=..., n_initial=..., n_iter=..., seed=...,
+    workers=..., minimize=..., config=...)`` runs an objective given in Python: a
+    callable (of the variables as keyword arguments, or of one dict of them, returning
+    a number or an :class:`Evaluation`), an :class:`Objective`, or the name of a
+    registered objective ("cosine", "branin", "hartmann3", "hartmann6", "plate",
+    "command", ...); the keywords are those of :func:`spanbo.maximize`
+    (:func:`spanbo.problem.configure`). ``run_dir``: the run directory (None: nothing
+    is written), where an existing run is resumed. :meth:`run` returns a
+    :class:`~spanbo.result.Result`. ``progress``: a bar on stderr (when it is a
+    terminal); ``echo``: called with one line per finished evaluation."""
 
     def __init__(
-        self, cfg: Config, out: str | Path | None = None, progress: bool = True, echo=None
+        self,
+        cfg,
+        run_dir: str | Path | None = None,
+        progress: bool = True,
+        echo=None,
+        **settings,
     ):
+        objective = None
+        self._where = "--out"  # what the user named the run directory with
+        if not isinstance(cfg, Config):
+            from .problem import configure
+
+            cfg, objective = configure(cfg, **settings)
+            self._where = "run_dir"
+        elif settings:
+            raise TypeError(
+                "Campaign: " + ", ".join(settings) + " only with an objective, not with a Config"
+            )
+        if run_dir is not None and not isinstance(run_dir, str | Path):
+            raise TypeError(f"run_dir: must be a path, got {type(run_dir).__name__}")
         self.cfg = cfg
-        self.out = RunDir(Path(out)) if out else None
+        self.out = RunDir(Path(run_dir)) if run_dir else None
         self.progress = progress
         self.echo = echo or (lambda line: None)
         self.opt = Optimizer(cfg)
         self.members = [m.name for m in self.opt.members]
         self.cols = columns(cfg.names, self.members)
         self.history = History(self.out.history, self.cols) if self.out else None
-        self.objective = make_objective(cfg, self.out.path if self.out else None)
+        self.objective = objective or make_objective(cfg, self.out.path if self.out else None)
         self.rows: list[dict] = []
         self._started: dict[int, str] = {}
         self._opened = False
@@ -381,6 +399,12 @@ class Campaign:
                 self._resume(state)
             self.out.write_meta(self.cfg, resumed=state is not None)
             self._save()
+        except ConfigError as e:
+            self.out.lock.release()
+            msg = str(e)
+            if msg.startswith("--out: ") and self._where != "--out":
+                raise ConfigError(f"{self._where}: {msg[7:]}") from None
+            raise
         except BaseException:
             self.out.lock.release()
             raise
@@ -461,8 +485,9 @@ class Campaign:
 
     def run(self, executor=None) -> Result:
         """Run to a stop rule. ``executor`` (see executors.py) runs evaluations; the
-        default evaluates in this process, one at a time."""
-        from .executors import InlineExecutor
+        default is the configured one (``executor.workers = 1``: in this process, one
+        at a time), started once the run directory is open."""
+        from .executors import make_executor
 
         t0 = time.time()
         try:
@@ -472,7 +497,9 @@ class Campaign:
                 if executor is not None:
                     executor.shutdown()
                 raise
-            return self._run(executor or InlineExecutor(), t0)
+            if executor is None:
+                executor = make_executor(self.cfg, self.out.path if self.out else None)
+            return self._run(executor, t0)
         finally:
             if self.out is not None:
                 self.out.lock.release()
@@ -533,11 +560,13 @@ class Campaign:
 
     def _result(self, wall: float) -> Result:
         names = self.cfg.names
+        sign = -1.0 if self.cfg.objective.sense == "min" else 1.0  # the objective's sense
         bx, bv = self.opt.best()
         px = pm = ps = None
         if bv is not None:
             x, pm, ps = self.opt.predicted_optimum()
             px = dict(zip(names, map(float, x), strict=True))
+            bv, pm = sign * bv, sign * pm
         failed = sum(1 for o in self.opt.s.observations if o.status != "ok")
         res = Result(
             None if bx is None else dict(zip(names, map(float, bx), strict=True)),
@@ -550,6 +579,7 @@ class Campaign:
             ps,
             wall,
             str(self.out.path) if self.out else None,
+            tuple(record({c: r.get(c, "") for c in self.cols}, names, sign) for r in self.rows),
         )
         if self.out:
             _write_atomic(self.out.result, json.dumps(res.to_dict(), indent=1))

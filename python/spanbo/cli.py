@@ -88,8 +88,8 @@ def _print_result(res, as_json: bool) -> None:
         click.echo(
             f"surrogate optimum: {res.predicted_mean:.6g} +/- {res.predicted_sd:.2g} at {px}"
         )
-        if res.out:
-            click.echo(f"run directory: {res.out}")
+        if res.run_dir:
+            click.echo(f"run directory: {res.run_dir}")
     if as_json:
         click.echo(json.dumps(_jsonable(res.to_dict())))
 

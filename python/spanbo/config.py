@@ -41,9 +41,12 @@ def _check(cond: bool, key: str, msg: str) -> None:
 class ObjectiveConfig:
     """``kind``: cosine, branin, hartmann3, hartmann6, command or plate; or one of the
     multi-fidelity problems forrester-mf, branin-mf, hartmann3-mf, whose top level
-    alone is then the objective."""
+    alone is then the objective; or python, a Python callable that the Python API
+    (spanbo.Campaign, spanbo.maximize) passes, named by ``function``."""
 
     kind: str = "cosine"
+    # python objective: the callable's module:qualname, for the record and for resume
+    function: str = ""
     # command objective
     command: str = ""
     key: str = "objective"
@@ -59,7 +62,16 @@ class ObjectiveConfig:
     cache_dir: str = ""
 
     def validate(self, p: str) -> None:
-        kinds = ("cosine", "branin", "hartmann3", "hartmann6", "command", "plate", *MF_KINDS)
+        kinds = (
+            "cosine",
+            "branin",
+            "hartmann3",
+            "hartmann6",
+            "command",
+            "plate",
+            *MF_KINDS,
+            "python",
+        )
         _check(
             self.kind in kinds,
             f"{p}.kind",
@@ -67,6 +79,8 @@ class ObjectiveConfig:
         )
         if self.kind == "command":
             _check(bool(self.command.strip()), f"{p}.command", "required for kind = 'command'")
+        if self.kind == "python":
+            _check(bool(self.function), f"{p}.function", "required for kind = 'python'")
         _check(
             math.isfinite(self.timeout) and self.timeout >= 0,
             f"{p}.timeout",
@@ -247,6 +261,8 @@ class Config:
                     d[sec][k] = list(v)
         if math.isinf(d["optimizer"]["target"]):
             del d["optimizer"]["target"]
+        if not d["objective"]["function"]:  # configs of other kinds stay as they were
+            del d["objective"]["function"]
         return d
 
 
