@@ -124,11 +124,13 @@ def test_a_run_directory_is_a_campaigns_that_report_reads_and_a_second_call_resu
 
     d = tmp_path / "run"
     kw = dict(n_initial=6, seed=3, run_dir=d)
-    first = spanbo.maximize(f, COSINE_BOX, n_iter=2, **kw)
+    few = {"plots": {"snapshots": [0], "contrast_grids": [], "resolution": 20}}
+    first = spanbo.maximize(f, COSINE_BOX, n_iter=2, config=few, **kw)
     assert first.run_dir == str(d) and len(calls) == 8
     for name in ("history.csv", "state.json", "config.toml", "run.json", "result.json", ".lock"):
         assert (d / name).exists(), name
     assert sorted(p.name for p in (d / "figures").iterdir())  # as spanbo optimize draws them
+    kw["config"] = NO_PLOTS  # [plots] may change on resume
     again = spanbo.maximize(f, COSINE_BOX, n_iter=5, **kw)  # resumes: 3 more iterations
     assert len(calls) == 11 and len(again.history) == 11
     assert calls[:8] == [(r["x1"], r["x2"]) for r in first.history]
@@ -148,7 +150,7 @@ def test_a_run_directory_is_a_campaigns_that_report_reads_and_a_second_call_resu
     assert p.stderr.startswith("error: objective.kind: 'python' (test_api:")
     # another function is another study: refused, the directory untouched
     before = (d / "history.csv").read_bytes()
-    with pytest.raises(ValueError, match=r"^--out: .* changed: objective.function"):
+    with pytest.raises(ValueError, match=r"^run_dir: .* changed: objective.function"):
         spanbo.maximize(cosine, COSINE_BOX, n_iter=6, **kw)
     assert (d / "history.csv").read_bytes() == before
 
@@ -377,14 +379,16 @@ def test_example_own_objective_campaign(tmp_path):
     failed = [r for r in rows if r["status"] == "failed"]
     assert all(float(r["alpha"]) > 14 for r in failed)
     assert all(r["error"].startswith("RuntimeError: solver did not converge") for r in failed)
-    assert f"{len(failed)} evaluations failed" in p.stdout.splitlines()[0]
+    (best,) = [line for line in p.stdout.splitlines() if line.startswith("best L/D")]
+    assert best.endswith(f"; {len(failed)} evaluations failed")
+    assert len([line for line in p.stdout.splitlines() if line.startswith("#")]) == 18
     assert "18 of 18 evaluations" in p.stdout  # the report
     table = [line for line in p.stdout.splitlines() if re.match(r"\s+\d+\s+(initial|bo)", line)]
     assert len(table) == 18
     before = (d / "history.csv").read_bytes()
     again = run(ROOT / "examples" / "own_objective_campaign.py", d)  # resumes: nothing to do
     assert again.returncode == 0, again.stderr
-    assert again.stdout.splitlines()[0] == p.stdout.splitlines()[0]
+    assert again.stdout.splitlines()[0] == best  # no evaluation ran
     assert (d / "history.csv").read_bytes() == before
     rep = spanbo_cli("report", d)
     assert rep.returncode == 0 and "18 of 18 evaluations" in rep.stdout

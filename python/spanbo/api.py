@@ -198,8 +198,10 @@ class Optimizer:
             values = list(x)
         else:
             try:  # a numpy array
+                if isinstance(x, str | bytes):
+                    raise TypeError
                 values = [float(v) for v in x]
-            except TypeError:
+            except (TypeError, ValueError):
                 what = type(x).__name__
                 raise TypeError(f"x: must be the dict ask() returned, got {what}") from None
             return self._key(values)
