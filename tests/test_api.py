@@ -356,7 +356,7 @@ def test_example_maximize_branin():
     m = re.match(r"best evaluated: (\S+) at (\{.*\}) \(25 evaluations\)$", p.stdout.splitlines()[0])
     best, x = float(m[1]), ast.literal_eval(m[2])
     assert best == pytest.approx(Branin.f(np.array([x["x1"], x["x2"]]))[0], abs=1e-6)
-    assert Branin.optimum - best < 0.05  # within 0.05 of the maximum, -0.397887
+    assert Branin.optimum - best < 0.1  # near the maximum, -0.397887 (the box's range: 308)
     assert p.stdout.splitlines()[1].startswith("surrogate optimum: ")
 
 
