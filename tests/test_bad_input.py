@@ -17,6 +17,10 @@ RUN = (
 )
 CMD = "[objective]\nkind = 'command'\n"
 ONE_VAR = "\n[variables]\nx = [0.0, 1.0]\n"
+FCMD = CMD + "command = 'echo {x} {fidelity}'" + ONE_VAR + "[fidelity]\n"
+FID = FCMD + "levels = ['low', 'high']\nprior_costs = [1, 10]\n"
+PLATE_MF = "[objective]\nkind = 'plate'\n[fidelity]\nlevels = ['quick', 'standard']\nbudget = 14\n"
+FORR_MF = "[objective]\nkind = 'forrester-mf'\n[fidelity]\nlevels = ['low', 'high']\nbudget = 5\n"
 
 MALFORMED = [
     "[optimizer\n",
@@ -110,6 +114,38 @@ MALFORMED = [
     "[objective]\nkind = 'plate'\n[variables]\nA = [-1.0, 1.0]\nk = [0.0, 1.0]\n",
     "[objective]\nkind = 'plate'\n[variables]\nA = [0.0, 5.0]\nk = [0.0, 1.0]\n",
     "[objective]\nkind = 'plate'\n[variables]\nA = [0.0, 1.0]\nk = [0.0, 50.0]\n",
+    # [fidelity]
+    CMD + "command = 'echo {x} {fidelity}'" + ONE_VAR,
+    CMD + "command = 'echo {x}'" + ONE_VAR + "[fidelity]\nlevels = ['a', 'b']\nbudget = 5\n"
+    "prior_costs = [1, 10]\n",
+    CMD + "command = 'echo {fidelity}'\n[variables]\nfidelity = [0.0, 1.0]\n",
+    FCMD + "levels = ['low', 'high']\nbudget = 5\n",
+    FID,
+    FID + "budget = 0\n",
+    FID + "budget = inf\n",
+    FID + "budget = 1\n",
+    FID + "budget = 5\ncost = 'guess'\n",
+    FID + "budget = 5\nstop_tolerance = -1\n",
+    FID + "budget = 5\nstop_tolerance = nan\n",
+    FID + "budget = 5\ninitial = [3, 5]\n",
+    FID + "budget = 5\ninitial = [0, 0]\n",
+    FID + "budget = 5\ninitial = [4]\n",
+    FID + "budget = 5\nspeed = 3\n",
+    FCMD + "levels = ['low', 'high']\nbudget = 5\nprior_costs = [1]\n",
+    FCMD + "levels = ['low', 'high']\nbudget = 5\nprior_costs = [-1, 1]\n",
+    FCMD + "levels = ['low']\nbudget = 5\nprior_costs = [1]\n",
+    FCMD + "levels = ['low', 'low']\nbudget = 5\nprior_costs = [1, 1]\n",
+    FCMD + "levels = 'low'\nbudget = 5\nprior_costs = [1, 1]\n",
+    FCMD + "levels = ['x;rm', 'y']\nbudget = 5\nprior_costs = [1, 1]\n",
+    PLATE_MF.replace("'standard'", "'ultra'"),
+    PLATE_MF.replace("['quick', 'standard']", "['standard', 'quick']"),
+    PLATE_MF.replace("kind = 'plate'\n", "kind = 'plate'\nresolution = 'quick'\n"),
+    "[design]\ninitial = 5\n" + PLATE_MF,
+    PLATE_MF.replace("budget = 14", "budget = 1"),
+    FORR_MF.replace("forrester-mf", "cosine"),
+    FORR_MF.replace("'high'", "'mid'"),
+    FORR_MF + "[optimizer]\nfantasy = 'liar'\n",
+    FORR_MF + "[optimizer]\niterations = 3\n",
 ]
 
 

@@ -204,6 +204,83 @@ class PlotsConfig:
         )
 
 
+PLATE_LEVELS = ("quick", "standard", "fine")  # the solver's resolutions, coarsest first
+COST_SOURCES = ("measured", "prior")
+MAX_BUDGET = 1e6  # fidelity.budget, in top-level evaluations
+
+
+@dataclass(frozen=True)
+class FidelityConfig:
+    """``[fidelity]``: the levels of a multi-fidelity campaign, cheapest first (none:
+    a single-fidelity campaign). ``budget`` is the campaign's total cost in top-level
+    evaluations; ``prior_costs`` the relative cost of one evaluation per level, used
+    until a level has been measured (``cost = "measured"``: the mean wall time of its
+    evaluations) or throughout (``cost = "prior"``); ``initial`` the nested design's
+    points per level (empty: mf_loop.initial_sizes); ``stop_tolerance`` the stop rule's
+    tolerance, relative to each level's error (0 = off)."""
+
+    levels: tuple[str, ...] = ()
+    budget: float = 0.0
+    prior_costs: tuple[float, ...] = ()
+    cost: str = "measured"
+    initial: tuple[int, ...] = ()
+    stop_tolerance: float = 0.0
+
+    @property
+    def on(self) -> bool:
+        return bool(self.levels)
+
+    def validate(self, p: str) -> None:
+        import re
+
+        _check(len(self.levels) >= 2, f"{p}.levels", "at least two levels, cheapest first")
+        for i, name in enumerate(self.levels):
+            _check(
+                re.fullmatch(r"[A-Za-z0-9_.+-]{1,40}", name) is not None,
+                f"{p}.levels[{i}]",
+                f"{_short(name)} is not a level name (letters, digits, _ . + -)",
+            )
+        _check(len(set(self.levels)) == len(self.levels), f"{p}.levels", "a level is named twice")
+        _check(
+            math.isfinite(self.budget) and 0 < self.budget <= MAX_BUDGET,
+            f"{p}.budget",
+            f"the total cost in top-level evaluations, required, in (0, {MAX_BUDGET:g}]",
+        )
+        if self.prior_costs:
+            _check(
+                len(self.prior_costs) == len(self.levels),
+                f"{p}.prior_costs",
+                f"one cost per level ({len(self.levels)}), got {len(self.prior_costs)}",
+            )
+            _check(
+                all(math.isfinite(c) and 0 < c <= 1e12 for c in self.prior_costs),
+                f"{p}.prior_costs",
+                "every cost must be > 0 and finite",
+            )
+        _check(self.cost in COST_SOURCES, f"{p}.cost", "must be 'measured' or 'prior'")
+        if self.initial:
+            _check(
+                len(self.initial) == len(self.levels),
+                f"{p}.initial",
+                f"one size per level ({len(self.levels)}), got {len(self.initial)}",
+            )
+            _check(
+                all(1 <= n <= MAX_INITIAL for n in self.initial),
+                f"{p}.initial",
+                f"every size must be in [1, {MAX_INITIAL}]",
+            )
+            _check(
+                list(self.initial) == sorted(self.initial, reverse=True),
+                f"{p}.initial",
+                "the design is nested: a level cannot have more points than the one below",
+            )
+        _check(
+            math.isfinite(self.stop_tolerance) and 0 <= self.stop_tolerance <= 1e6,
+            f"{p}.stop_tolerance",
+            "must be >= 0 and finite (0 = off)",
+        )
+
+
 @dataclass(frozen=True)
 class Config:
     seed: int = 0
@@ -213,6 +290,7 @@ class Config:
     optimizer: OptimizerConfig = field(default_factory=OptimizerConfig)
     executor: ExecutorConfig = field(default_factory=ExecutorConfig)
     plots: PlotsConfig = field(default_factory=PlotsConfig)
+    fidelity: FidelityConfig = field(default_factory=FidelityConfig)
 
     # -- derived -------------------------------------------------------------------
     @property
@@ -247,6 +325,15 @@ class Config:
                     d[sec][k] = list(v)
         if math.isinf(d["optimizer"]["target"]):
             del d["optimizer"]["target"]
+        if not self.fidelity.on:
+            del d["fidelity"]  # a single-fidelity run's files are as they were
+        else:
+            for k, v in d["fidelity"].items():
+                if isinstance(v, tuple):
+                    d["fidelity"][k] = list(v)
+            # keys the levels and the budget replace (refused when given)
+            for sec, k in FIDELITY_REPLACES:
+                d[sec].pop(k, None)
         return d
 
 
@@ -256,7 +343,16 @@ SECTIONS = {
     "optimizer": OptimizerConfig,
     "executor": ExecutorConfig,
     "plots": PlotsConfig,
+    "fidelity": FidelityConfig,
 }
+
+# Keys that [fidelity] replaces: the levels name the plate's resolutions, the budget
+# and the nested design count the evaluations.
+FIDELITY_REPLACES = (
+    ("objective", "resolution"),
+    ("design", "initial"),
+    ("optimizer", "iterations"),
+)
 
 
 def _short(value: Any) -> str:
@@ -374,17 +470,112 @@ def from_dict(raw: dict[str, Any]) -> Config:
             + ", ".join(got),
         )
     if obj.kind == "command":
-        _check_template(obj.command, kw["variables"])
+        levels = kw.get("fidelity", FidelityConfig()).levels
+        _check_template(obj.command, kw["variables"], levels)
         if kw.get("executor", ExecutorConfig()).kind == "local":
-            _check_program(obj, kw["variables"])
+            _check_program(obj, kw["variables"], levels)
+    fid = kw.get("fidelity", FidelityConfig())
+    if fid.on:
+        _check_fidelity(raw, obj, fid, kw)
     if obj.kind == "plate":
-        _check_plate(obj, kw["variables"])
+        for level in fid.levels or (obj.resolution,):
+            _check_plate(dataclasses.replace(obj, resolution=level), kw["variables"])
     return Config(**kw)
 
 
-def _check_template(command: str, variables) -> None:
-    """The command template names only design variables and renders (as the command
-    objective renders it) with every variable at its bounds."""
+def _check_fidelity(raw: dict, obj: ObjectiveConfig, fid: FidelityConfig, kw: dict) -> None:
+    """[fidelity] against the objective: the plate's levels are its resolutions, an
+    analytic problem's its own levels, a command's any names that its ``{fidelity}``
+    placeholder receives; the keys the levels replace are not given; the budget holds
+    the initial design."""
+    for sec, k in FIDELITY_REPLACES:
+        if sec == "objective" and obj.kind != "plate":
+            continue
+        _check(
+            k not in (raw.get(sec) or {}),
+            f"{sec}.{k}",
+            "not used with [fidelity] (set by fidelity.levels"
+            + (")" if k == "resolution" else " and fidelity.budget)")
+            + "; remove it",
+        )
+    levels = fid.levels
+    if obj.kind == "plate":
+        for i, name in enumerate(levels):
+            _check(
+                name in PLATE_LEVELS,
+                f"fidelity.levels[{i}]",
+                f"{_short(name)}: the plate's levels are its resolutions "
+                + ", ".join(PLATE_LEVELS),
+            )
+        order = [PLATE_LEVELS.index(n) for n in levels]
+        _check(order == sorted(order), "fidelity.levels", "cheapest first: quick, standard, fine")
+    elif obj.kind in MF_KINDS:
+        from .objectives import MULTI_FIDELITY
+
+        own = MULTI_FIDELITY[obj.kind].levels
+        for i, name in enumerate(levels):
+            _check(
+                name in own,
+                f"fidelity.levels[{i}]",
+                f"{_short(name)}: {obj.kind}'s levels are " + ", ".join(own),
+            )
+        order = [own.index(n) for n in levels]
+        _check(order == sorted(order), "fidelity.levels", "cheapest first: " + ", ".join(own))
+    elif obj.kind == "command":
+        _check(
+            "{fidelity}" in obj.command,
+            "objective.command",
+            "names no {fidelity} placeholder, which receives the level of fidelity.levels",
+        )
+        _check(
+            bool(fid.prior_costs),
+            "fidelity.prior_costs",
+            "required for a command objective (the relative cost of one evaluation per level)",
+        )
+    else:
+        _check(
+            False,
+            "fidelity.levels",
+            f"objective {obj.kind!r} has no levels of fidelity (plate, command, "
+            + ", ".join(MF_KINDS)
+            + ")",
+        )
+    o = kw.get("optimizer", OptimizerConfig())
+    _check(o.fantasy == "believer", "optimizer.fantasy", "only 'believer' with [fidelity]")
+    from .mf_loop import design_cost
+
+    costs = prior_costs(obj, fid)
+    dim = len(kw["variables"])
+    need = design_cost(dim, fid.budget, costs, fid.initial or None)
+    _check(
+        need <= fid.budget + 1e-9,
+        "fidelity.budget",
+        f"{fid.budget:g} is below the initial design's cost, {need:.4g} top-level evaluations "
+        "at the prior costs",
+    )
+
+
+def prior_costs(obj: ObjectiveConfig, fid: FidelityConfig) -> tuple[float, ...]:
+    """The prior relative cost of one evaluation per level: fidelity.prior_costs, else
+    the analytic problem's own costs or the plate's (defaults.PLATE_PRIOR_COSTS)."""
+    if fid.prior_costs:
+        return tuple(fid.prior_costs)
+    if obj.kind == "plate":
+        from .defaults import PLATE_PRIOR_COSTS
+
+        return tuple(PLATE_PRIOR_COSTS[n] for n in fid.levels)
+    if obj.kind in MF_KINDS:
+        from .objectives import MULTI_FIDELITY
+
+        cls = MULTI_FIDELITY[obj.kind]
+        return tuple(cls.costs[cls.levels.index(n)] for n in fid.levels)
+    return (1.0,) * len(fid.levels)  # pragma: no cover - refused by _check_fidelity
+
+
+def _check_template(command: str, variables, levels=()) -> None:
+    """The command template names only design variables (and ``{fidelity}`` when there
+    are levels) and renders (as the command objective renders it) with every variable
+    at its bounds."""
     import string
 
     key = "objective.command"
@@ -392,22 +583,25 @@ def _check_template(command: str, variables) -> None:
         used = {f for _, f, _, _ in string.Formatter().parse(command) if f is not None}
     except ValueError as e:
         raise ConfigError(f"{key}: not a template ({e}; write {{{{ and }}}} for braces)") from None
-    unknown = used - {n for n, _, _ in variables}
+    if "fidelity" in used and not levels:
+        raise ConfigError(f"{key}: {{fidelity}} needs the levels of a [fidelity] table")
+    unknown = used - {n for n, _, _ in variables} - ({"fidelity"} if levels else set())
     _check(
         not unknown,
         key,
         "template names undefined variables: " + ", ".join(sorted(_short(u) for u in unknown)),
     )
+    extra = {"fidelity": levels[-1]} if levels else {}
     for i in (1, 2):
         try:
-            command.format(**{n: repr(float(b[i - 1])) for n, *b in variables})
+            command.format(**{n: repr(float(b[i - 1])) for n, *b in variables}, **extra)
         except (ValueError, KeyError, IndexError, AttributeError, TypeError) as e:
             raise ConfigError(
                 f"{key}: cannot fill in the template ({type(e).__name__}: {e})"
             ) from None
 
 
-def _check_program(obj: ObjectiveConfig, variables) -> None:
+def _check_program(obj: ObjectiveConfig, variables, levels=()) -> None:
     """On this machine (a local executor): ``workdir`` exists, and without a shell the
     program is found (by path, or on PATH)."""
     import os
@@ -419,7 +613,10 @@ def _check_program(obj: ObjectiveConfig, variables) -> None:
     if obj.shell:
         return
     try:
-        argv = shlex.split(obj.command.format(**{n: repr(float(lo)) for n, lo, _ in variables}))
+        extra = {"fidelity": levels[-1]} if levels else {}
+        argv = shlex.split(
+            obj.command.format(**{n: repr(float(lo)) for n, lo, _ in variables}, **extra)
+        )
     except ValueError as e:
         raise ConfigError(f"objective.command: cannot be split into words ({e})") from None
     _check(bool(argv), "objective.command", "is empty")
@@ -490,6 +687,8 @@ def to_toml(cfg: Config) -> str:
     doc = {"seed": d["seed"]}
     for sec in ("objective", "variables", "design", "optimizer", "executor", "plots"):
         doc[sec] = d[sec]
+    if "fidelity" in d:
+        doc["fidelity"] = d["fidelity"]
     return tomli_w.dumps(doc)
 
 
@@ -503,6 +702,8 @@ RESUMABLE = {
     ("plots", "*"),
     ("objective", "timeout"),
     ("objective", "cache_dir"),
+    ("fidelity", "budget"),
+    ("fidelity", "stop_tolerance"),
 }
 
 

@@ -24,18 +24,24 @@ class HistoryDamaged(ConfigError):
 
 
 RESULT = ("objective", "status", "member")
+FIDELITY = "fidelity"  # the level's name, in multi-fidelity campaigns
+PHASES = ("initial", "bo")
+MF_PHASES = (*PHASES, "final")  # final: the top-level posterior mean's argmax
 
 
 def is_reserved(name: str) -> bool:
-    """A name a design variable may not take: it is, or may become, a history column."""
-    return name in (*FIXED, *RESULT, *TAIL) or name.startswith(("p_", "G_"))
+    """A name a design variable may not take: it is, or may become, a history column
+    (or, ``fidelity``, a command template's placeholder)."""
+    return name in (*FIXED, *RESULT, FIDELITY, *TAIL) or name.startswith(("p_", "G_"))
 
 
-def columns(names, members) -> list[str]:
+def columns(names, members, fidelity: bool = False) -> list[str]:
+    """The history's columns; ``fidelity`` adds the level column after ``member``."""
     return [
         *FIXED,
         *names,
         *RESULT,
+        *([FIDELITY] if fidelity else []),
         *[f"p_{m}" for m in members],
         *[f"G_{m}" for m in members],
         *TAIL,
@@ -154,6 +160,7 @@ def check_rows(path: str | Path, rows: list[dict[str, str]], cols: list[str]) ->
     variables = cols[len(FIXED) : cols.index("objective")]
     optional = [c for c in cols if c.startswith(("p_", "G_"))] + ["wall_s"]
     seen: set[int] = set()
+    phases = MF_PHASES if FIDELITY in cols else PHASES
     for line, r in enumerate(rows, start=2):
 
         def bad(what: str, line=line) -> HistoryDamaged:
@@ -168,8 +175,8 @@ def check_rows(path: str | Path, rows: list[dict[str, str]], cols: list[str]) ->
         seen.add(rid)
         if r["status"] not in ("ok", "failed"):
             raise bad(f"status {r['status'][:40]!r} is neither ok nor failed")
-        if r["phase"] not in ("initial", "bo"):
-            raise bad(f"phase {r['phase'][:40]!r} is neither initial nor bo")
+        if r["phase"] not in phases:
+            raise bad(f"phase {r['phase'][:40]!r} is neither " + " nor ".join(phases))
         must = variables + (["objective"] if r["status"] == "ok" else [])
         for c in must + optional + ["objective"]:
             v = r[c]

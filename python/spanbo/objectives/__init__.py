@@ -3,6 +3,7 @@
 from .analytic import (
     ANALYTIC,
     MULTI_FIDELITY,
+    AnalyticLevel,
     Branin,
     BraninMF,
     Cosine,
@@ -17,6 +18,7 @@ from .command import Command
 __all__ = [
     "ANALYTIC",
     "MULTI_FIDELITY",
+    "AnalyticLevel",
     "Branin",
     "BraninMF",
     "Command",

@@ -196,6 +196,21 @@ class Hartmann3MF(_MultiFidelity):
 
 MULTI_FIDELITY = {"forrester-mf": ForresterMF, "branin-mf": BraninMF, "hartmann3-mf": Hartmann3MF}
 
+
+class AnalyticLevel(Objective):
+    """One level (by name) of a multi-fidelity analytic problem as an objective of its
+    own: what a multi-fidelity campaign evaluates at that level."""
+
+    def __init__(self, kind: str, level: str):
+        cls = MULTI_FIDELITY[kind]
+        self.kind, self.level = kind, level
+        self.index = cls.levels.index(level)
+        self.names, self.default_bounds = cls.names, cls.default_bounds
+
+    def __call__(self, x):
+        return MULTI_FIDELITY[self.kind]().evaluate(x, self.index)
+
+
 ANALYTIC = {
     "cosine": Cosine,
     "branin": Branin,

@@ -1,7 +1,8 @@
 """An external program as the objective.
 
 ``command`` is a template such as ``"mycfd --A {A} --k {k}"``; the design variables are
-substituted by name (repr precision), the program runs in ``workdir``, and its last
+substituted by name (repr precision), and fixed ``fields`` (a multi-fidelity campaign's
+``{fidelity}``: the level's name) as they are; the program runs in ``workdir``, and its last
 non-empty stdout line is either a number or a JSON object holding the objective
 under ``key``. A non-zero exit, a timeout or unreadable output is a failed
 evaluation with the tail of stderr as its reason, never a crash of the optimiser.
@@ -58,8 +59,10 @@ class Command(Objective):
         workdir: str | None = None,
         sense: str = "max",
         deterministic: bool = True,
+        fields: dict[str, str] | None = None,
     ):
         self.command = command
+        self.fields = dict(fields or {})  # fixed placeholders, such as {fidelity}
         self.names = tuple(names)
         self.default_bounds = tuple(tuple(b) for b in bounds)
         self.key = key
@@ -74,7 +77,7 @@ class Command(Objective):
         self.threads = int(n)
 
     def render(self, x: dict[str, float]) -> str:
-        return self.command.format(**{k: repr(float(v)) for k, v in x.items()})
+        return self.command.format(**{k: repr(float(v)) for k, v in x.items()}, **self.fields)
 
     def __call__(self, x):
         cmd = self.render(x)
