@@ -240,14 +240,18 @@ def _ids(items) -> list[int]:
     return [int(o["id"]) for o in items]
 
 
-def reconcile(rd: RunDir, cols: list[str], state: dict, repair: bool) -> list[dict]:
+def reconcile(
+    rd: RunDir, cols: list[str], state: dict, repair: bool, levels: tuple[str, ...] = ()
+) -> list[dict]:
     """The history rows, checked against the optimiser state. Every finished evaluation
     of ``state`` must have its row, equal in point, value and status; a row may be ahead
     of the state only for an evaluation the state holds as pending (its tell was not
     saved). Rows missing from history.csv (lines lost from its middle or end) are
     rebuilt from the state when ``repair`` (their timing, error text and info are
     lost) and the file is rewritten in the order of the state; any other disagreement,
-    and any field that does not parse, raises one ConfigError line naming the file."""
+    and any field that does not parse, raises one ConfigError line naming the file.
+    ``levels`` (a multi-fidelity run): the level names, whose column is checked and
+    rebuilt too."""
     path = rd.history
     rows = read_rows(path)
     check_rows(path, rows, cols)
@@ -275,6 +279,7 @@ def reconcile(rd: RunDir, cols: list[str], state: dict, repair: bool) -> list[di
                 r["status"] == o["status"]
                 and [float(r[n]) for n in names] == [float(v) for v in o["x"]]
                 and (as_float(r["objective"]) == o["value"] or o["status"] != "ok")
+                and (not levels or r["fidelity"] == levels[int(o["level"])])
             )
         except (KeyError, TypeError, ValueError):
             same = False
@@ -296,6 +301,8 @@ def reconcile(rd: RunDir, cols: list[str], state: dict, repair: bool) -> list[di
         r = by_id.get(i)
         if r is None:
             r = _rebuilt_row(done[i], obs[i], names, members, cols)
+            if levels:
+                r["fidelity"] = levels[int(obs[i]["level"])]
         rebuilt.append(r)
     rebuilt += [r for i, r in by_id.items() if i not in obs]  # ahead of the state
     History(path, cols).rewrite(rebuilt)
@@ -576,8 +583,9 @@ def load_run(path: str | Path) -> tuple[Config, list[dict], dict]:
     state = read_state(rd.state)
     from .acquisition import default_portfolio
 
-    cols = columns(cfg.names, [m.name for m in default_portfolio()])
-    return cfg, reconcile(rd, cols, state, repair=False), state
+    fid = cfg.fidelity
+    cols = columns(cfg.names, [m.name for m in default_portfolio()], fidelity=fid.on)
+    return cfg, reconcile(rd, cols, state, repair=False, levels=fid.levels), state
 
 
 def summary_array(rows: list[dict], names) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

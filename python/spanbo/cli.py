@@ -80,16 +80,21 @@ def _print_result(res, as_json: bool) -> None:
         click.echo("no successful evaluation")
     else:
         bx = ", ".join(f"{k} = {v:.6g}" for k, v in res.best_x.items())
-        px = ", ".join(f"{k} = {v:.6g}" for k, v in res.predicted_x.items())
+        px = ", ".join(f"{k} = {v:.6g}" for k, v in (res.predicted_x or {}).items())
+        top = "top-level " if hasattr(res, "describe") else ""
         click.echo(
-            f"best evaluated: {res.best_value:.6g} at {bx} "
+            f"best {top}evaluated: {res.best_value:.6g} at {bx} "
             f"({res.evaluations} evaluations, {res.failed} failed)"
         )
-        click.echo(
-            f"surrogate optimum: {res.predicted_mean:.6g} +/- {res.predicted_sd:.2g} at {px}"
-        )
+        if res.predicted_x is not None:
+            click.echo(
+                f"{top}surrogate optimum: {res.predicted_mean:.6g} +/- "
+                f"{res.predicted_sd:.2g} at {px}"
+            )
         if res.out:
             click.echo(f"run directory: {res.out}")
+    for line in res.describe() if hasattr(res, "describe") else ():
+        click.echo(line)
     if as_json:
         click.echo(json.dumps(_jsonable(res.to_dict())))
 
@@ -107,7 +112,12 @@ def _run_campaign(cfg, out, quiet: bool, as_json: bool) -> None:
 
     _limit_blas_threads()
     preflight(cfg)
-    camp = Campaign(cfg, out, progress=not quiet)
+    if cfg.fidelity.on:
+        from .mf_campaign import MFCampaign
+
+        camp = MFCampaign(cfg, out, progress=not quiet)
+    else:
+        camp = Campaign(cfg, out, progress=not quiet)
     try:
         with sigterm_as_exit():
             camp.open()  # the run directory's lock and checks, before any worker starts

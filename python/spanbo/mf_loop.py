@@ -25,6 +25,13 @@ less than two are left and nothing is in flight) goes to the argmax of the top-l
 posterior mean over the box, the model's answer, unless that point is already
 evaluated at the top level (then the hedge proposes as before).
 
+Stop rule (``stop_tolerance`` t > 0, ``stop_rule``): D_l, the mean |y_l(x) - y_{l-1}(x)|
+over the points evaluated at both levels, is the change between two levels the run
+has measured; a level's error e_l is D_{l+1} below the top and D_top at the top. Before
+every hedged proposal, a level whose largest EI over the box (z = 0, objective units,
+over its own best value) is below t e_l takes no more evaluations: a lower level for
+good (the level rule moves up), the top level ends the run.
+
 The recommended point is, of the points evaluated at the top level, the one with the
 largest top-level posterior mean (for deterministic problems: the best top-level
 observation), so its value is one the run has measured. The argmax of the top-level
@@ -33,7 +40,7 @@ posterior mean over the box is reported beside it, with its standard deviation.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
@@ -44,7 +51,7 @@ from .hedge import Hedge
 from .mfgp import MultiFidelityGP
 from .optim import MaximiserSettings, maximise_all, maximise_mean
 
-_FIT, _SOBOL, _DRAW, _MEAN, _FINAL = 1, 2, 3, 4, 5  # purposes of the derived generators
+_FIT, _SOBOL, _DRAW, _MEAN, _FINAL, _STOP = 1, 2, 3, 4, 5, 6  # purposes of derived generators
 EI0 = Acquisition("EI", 0.0)
 
 
@@ -59,6 +66,13 @@ def initial_sizes(dim: int, budget: float, levels: int) -> tuple[int, ...]:
         return (top,)
     sizes = np.geomspace(low, top, levels)
     return tuple(int(round(s)) for s in sizes)
+
+
+def design_cost(dim: int, budget: float, costs, initial: tuple[int, ...] | None = None) -> float:
+    """The cost of the nested initial design in top-level evaluations, given the
+    relative ``costs`` per level (cheapest first; normalised by the top one)."""
+    sizes = initial or initial_sizes(dim, budget, len(costs))
+    return sum(n * float(c) / float(costs[-1]) for n, c in zip(sizes, costs, strict=True))
 
 
 def nested_design(bounds: np.ndarray, sizes: tuple[int, ...], seed: int) -> list[np.ndarray]:
@@ -93,6 +107,11 @@ class MFProposal:
     candidates: list[list[float]] | None = None
     scores: list[float] | None = None  # the level factor of every level (None: excluded)
     ei: float | None = None  # EI of the top level at x
+    probabilities: list[float] | None = None  # the hedge's member probabilities
+    gains: list[float] | None = None  # hedge gains after this proposal's update
+
+    def to_dict(self) -> dict:
+        return asdict(self)
 
 
 @dataclass
@@ -110,17 +129,20 @@ class _State:
     issued_initial: int = 0
     iteration: int = 0
     next_id: int = 0
-    spent: float = 0.0
     observations: list[MFObservation] = field(default_factory=list)
     pending: dict[int, MFProposal] = field(default_factory=dict)
     done: list[MFProposal] = field(default_factory=list)
+    # the stop rule's decisions: {"level", "at" (the ask), "max_ei", "error", "tolerance"}
+    exhausted: list[dict] = field(default_factory=list)
 
 
 class MultiFidelityOptimizer:
     """Hedged multi-fidelity Bayesian optimisation over ``bounds`` (maximisation).
 
-    ``costs`` per level, cheapest first, in top-level units (the top one is 1);
-    ``budget`` the total cost allowed, in the same units."""
+    ``costs`` per level, cheapest first, in any unit (normalised by the top one;
+    ``set_costs`` replaces them, e.g. by measured ones); ``budget`` the total cost
+    allowed, in top-level evaluations. ``stop_tolerance`` > 0 turns on the stop rule
+    (``stop_rule``)."""
 
     def __init__(
         self,
@@ -135,10 +157,12 @@ class MultiFidelityOptimizer:
         eta: float = 4.0,
         memory: float = 0.7,
         members: tuple[Acquisition, ...] | None = None,
+        stop_tolerance: float = 0.0,
     ):
         self.bounds = np.asarray(bounds, dtype=float)
         self.dim = len(self.bounds)
-        self.costs = tuple(float(c) / float(costs[-1]) for c in costs)
+        self.set_costs(costs)
+        self.stop_tolerance = float(stop_tolerance)
         self.levels = len(self.costs)
         self.top = self.levels - 1
         self.budget = float(budget)
@@ -162,6 +186,17 @@ class MultiFidelityOptimizer:
 
     def _rng(self, purpose: int, counter: int) -> np.random.Generator:
         return np.random.default_rng([self.seed, purpose, counter])
+
+    def set_costs(self, costs) -> None:
+        """The cost of one evaluation per level (cheapest first, any unit): what the
+        level rule and the budget count from now on, the cost already spent included."""
+        self.costs = tuple(float(c) / float(costs[-1]) for c in costs)
+
+    @property
+    def spent(self) -> float:
+        """The cost of the finished evaluations (failed ones included), in top-level
+        evaluations at the current costs."""
+        return sum(self.costs[o.level] for o in self.s.observations)
 
     # -- data ----------------------------------------------------------------------
     def data(self, level: int) -> tuple[np.ndarray, np.ndarray]:
@@ -202,7 +237,7 @@ class MultiFidelityOptimizer:
     @property
     def committed(self) -> float:
         """Cost spent plus the cost of the evaluations in flight."""
-        return self.s.spent + sum(p.cost for p in self.s.pending.values())
+        return self.spent + sum(self.costs[p.level] for p in self.s.pending.values())
 
     @property
     def finished(self) -> bool:
@@ -239,9 +274,13 @@ class MultiFidelityOptimizer:
             lev, x = s.initial[s.issued_initial]
             s.issued_initial += 1
             p = MFProposal(s.next_id, "initial", 0, list(x), lev, self.costs[lev])
-        elif self.finished:
+        elif self.finished or self.stop_reason() is not None:
             return None
         else:
+            if self.stop_tolerance > 0:
+                self.stop_rule()
+                if self.stop_reason() is not None:
+                    return None
             p = self._ask_final() or self._ask_hedged()
         s.next_id += 1
         s.pending[p.id] = p
@@ -264,7 +303,7 @@ class MultiFidelityOptimizer:
             need = self.costs[lev] + (0.0 if lev == self.top else self.costs[self.top])
             taken = self._taken(lev)
             near = len(taken) and np.min(np.max(np.abs((taken - x) / span), axis=1)) <= tol
-            if need > left + 1e-9 or (near and lev != self.top):
+            if need > left + 1e-9 or (near and lev != self.top) or self.is_exhausted(lev):
                 out.append(None)
                 continue
             corr = float(mf.correlation(x[None, :], lev)[0])
@@ -306,6 +345,7 @@ class MultiFidelityOptimizer:
         )
         means, _ = view.predict(cands)
         j = self.hedge.choose(means, self._rng(_DRAW, n))
+        probabilities = [float(v) for v in self.hedge.last_probabilities]
         x = cands[j]
         scores = self.level_scores(mf, x)
         lev = int(np.argmax([-np.inf if v is None else v for v in scores]))
@@ -323,6 +363,7 @@ class MultiFidelityOptimizer:
             candidates=cands.tolist(),
             scores=scores,
             ei=ei,
+            probabilities=probabilities,
         )
 
     # -- tell ----------------------------------------------------------------------
@@ -330,14 +371,119 @@ class MultiFidelityOptimizer:
         """Record the result of proposal ``pid``; after a hedged one refit the model and
         update the gains with the top-level posterior mean at every candidate."""
         p = self.s.pending.pop(pid)
-        self.s.spent += p.cost
         v = None if status != "ok" else float(value)
         self.s.observations.append(MFObservation(pid, list(p.x), p.level, v, status))
         if p.phase == "bo":
             rewards, _ = self.model().predict(np.array(p.candidates))
             self.hedge.update(rewards)
+            p.gains = [float(g) for g in self.hedge.gains]
         self.s.done.append(p)
         return p
+
+    # -- the stop rule ---------------------------------------------------------------
+    def level_changes(self) -> list[float | None]:
+        """D_l for l = 1 .. top (index 0 is None): the mean of |y_l(x) - y_{l-1}(x)|
+        over the points x evaluated successfully at both levels (the nested design
+        makes them), the change between two levels that the run has measured; None
+        where no point is shared."""
+        out: list[float | None] = [None]
+        for lev in range(1, self.levels):
+            lo = {
+                tuple(o.x): o.value
+                for o in self.s.observations
+                if o.level == lev - 1 and o.status == "ok"
+            }
+            d = [
+                abs(o.value - lo[tuple(o.x)])
+                for o in self.s.observations
+                if o.level == lev and o.status == "ok" and tuple(o.x) in lo
+            ]
+            out.append(float(np.mean(d)) if d else None)
+        return out
+
+    def level_errors(self) -> list[float | None]:
+        """Each level's error as the run measures it: a level below the top, its change
+        to the next level up (D_{l+1}); the top, the change to it from the level below
+        (D_top), which is the top's own error when the error falls by half per level
+        (first order in h, h halved: e_{l-1} = 2 e_l, so D_l = e_l)."""
+        d = self.level_changes()
+        return [d[lev + 1] for lev in range(self.levels - 1)] + [d[self.top]]
+
+    def is_exhausted(self, level: int) -> bool:
+        return any(e["level"] == level for e in self.s.exhausted)
+
+    def stop_reason(self) -> dict | None:
+        """The stop rule's decision on the top level (None: not stopped by it)."""
+        return next((e for e in self.s.exhausted if e["level"] == self.top), None)
+
+    def max_ei(self, mf: MultiFidelityGP, level: int, rng) -> float:
+        """The largest expected improvement (z = 0, objective units) of a level's
+        posterior over the box, over that level's own incumbent (fantasies included)."""
+        view = mf.view(level)
+        tau = float(np.max(view.y_raw))
+        empty = np.zeros((0, self.dim))
+        _, vals = maximise_all(view, (EI0,), tau, 1.0, empty, rng, self.max_settings)
+        return float(vals[0])
+
+    def stop_rule(self) -> None:
+        """A level whose largest EI is below ``stop_tolerance`` times its error
+        (``level_errors``; no decision while it is unknown) takes no more evaluations:
+        a level below the top, for good (the level rule moves up); the top one, the
+        run stops (``stop_reason``)."""
+        errors = self.level_errors()
+        live = [lev for lev in range(self.levels) if not self.is_exhausted(lev)]
+        if not any(errors[lev] is not None for lev in live):
+            return
+        mf = self._fantasy_model()
+        for lev in live:
+            if errors[lev] is None:
+                continue
+            ei = self.max_ei(mf, lev, self._rng(_STOP, self.s.next_id * self.levels + lev))
+            if ei < self.stop_tolerance * errors[lev]:
+                self.s.exhausted.append(
+                    {
+                        "level": lev,
+                        "at": self.s.next_id,
+                        "max_ei": ei,
+                        "error": errors[lev],
+                        "tolerance": self.stop_tolerance,
+                    }
+                )
+
+    # -- persistence ---------------------------------------------------------------
+    def state(self) -> dict:
+        s = self.s
+        return {
+            "version": 1,
+            "kind": "multi-fidelity",
+            "initial": [[lev, x] for lev, x in s.initial],
+            "issued_initial": s.issued_initial,
+            "iteration": s.iteration,
+            "next_id": s.next_id,
+            "observations": [asdict(o) for o in s.observations],
+            "pending": [p.to_dict() for p in s.pending.values()],
+            "done": [p.to_dict() for p in s.done],
+            "hedge": self.hedge.state(),
+            "exhausted": [dict(e) for e in s.exhausted],
+            "costs": list(self.costs),
+        }
+
+    def load_state(self, st: dict) -> None:
+        if st.get("kind") != "multi-fidelity":
+            raise ValueError("not a multi-fidelity optimiser state")
+        self.s = _State(
+            initial=[(int(lev), list(x)) for lev, x in st["initial"]],
+            issued_initial=st["issued_initial"],
+            iteration=st["iteration"],
+            next_id=st["next_id"],
+            observations=[MFObservation(**o) for o in st["observations"]],
+            pending={p["id"]: MFProposal(**p) for p in st["pending"]},
+            done=[MFProposal(**p) for p in st["done"]],
+            exhausted=[dict(e) for e in st.get("exhausted", [])],
+        )
+        self.hedge = Hedge.from_state(st["hedge"])
+        self.set_costs(st["costs"])
+        self._cache = None
 
     def counts(self) -> list[int]:
         """Evaluations per level, cheapest first."""
@@ -391,12 +537,12 @@ def run_multi_fidelity(kind: str, budget: float, seed: int, echo=None) -> dict:
             who = who or opt.members[p.member].name
             best = "-" if bv is None else f"{bv:+.6g}"
             echo(
-                f"[cost {opt.s.spent:6.2f}/{budget:g}] {tag}  {problem.levels[p.level]:>5}  "
+                f"[cost {opt.spent:6.2f}/{budget:g}] {tag}  {problem.levels[p.level]:>5}  "
                 f"{pt}  f={ev.value:+.6g}  best={best}  {who}"
             )
     bx, bv = opt.recommend()
     return _result(
-        problem, bx, bv, opt.s.spent, opt.counts(), opt.predicted_optimum(), time.time() - t0
+        problem, bx, bv, opt.spent, opt.counts(), opt.predicted_optimum(), time.time() - t0
     )
 
 

@@ -233,11 +233,15 @@ def member_probabilities(cfg, rows, out: Path) -> Path | None:
 
 def plot_run(path: Path) -> list[Path]:
     """Draw every figure of the run in ``path``; returns the files written."""
-    cfg, rows, _ = load_run(path)
+    cfg, rows, state = load_run(path)
     out = Path(path) / "figures"
     out.mkdir(exist_ok=True)
     if not rows:
         return []
+    if cfg.fidelity.on:
+        from .mf_plots import plot_mf_run
+
+        return plot_mf_run(cfg, rows, state, out)
     paths = [initial_design(cfg, rows, out), history(cfg, rows, out)]
     paths += surrogate_maps(cfg, rows, out)
     for extra in (contrast_grids(cfg, rows, out), member_probabilities(cfg, rows, out)):

@@ -50,6 +50,10 @@ def _hours(seconds: float) -> str:
 
 def report_run(path: Path) -> tuple[str, dict]:
     cfg, rows, _state = load_run(path)
+    if cfg.fidelity.on:
+        from .mf_report import report_mf_run
+
+        return report_mf_run(path, cfg, rows, _state)
     names = cfg.names
     x, y, ids = summary_array(rows, names)
     lines = []

@@ -1,0 +1,470 @@
+"""A multi-fidelity campaign: the run directory, history, resume and executors of
+campaign.py around mf_loop.MultiFidelityOptimizer, for a config with ``[fidelity]``.
+
+* Levels: ``fidelity.levels``, cheapest first: the plate's resolutions, an analytic
+  problem's own levels, or the names a command's ``{fidelity}`` placeholder receives.
+  One objective per level; the executor runs whichever the proposal names, so several
+  workers keep several (x, level) pairs in flight.
+* Costs: with ``fidelity.cost = "measured"`` the cost of one evaluation at a level is
+  the mean ``wall_s`` of that level's successful evaluations so far; a level not yet
+  measured costs its prior (``fidelity.prior_costs``) times the seconds per prior unit
+  of the measured levels (their summed means over their summed priors). With
+  ``"prior"``, the priors throughout. The costs are set again before every proposal;
+  the budget and the cost spent are in top-level evaluations at the current costs, so
+  at the end a lower-level evaluation counts as the ratio of the two levels' mean wall
+  times measured in this campaign.
+* History: the columns of a single-fidelity run plus ``fidelity`` (the level's name)
+  after ``member``; ``wall_s`` is each evaluation's wall time. state.json is the
+  optimiser's state plus every finished evaluation's wall time (``walls``), so a
+  resumed run counts the same costs.
+* Stop: the budget (no top-level evaluation fits any more), the stop rule of
+  mf_loop (``fidelity.stop_tolerance``), or the stop rules ``max_evaluations``,
+  ``max_wall_s``, ``target`` (on the best top-level value) of [optimizer]. The reason
+  is printed and kept in result.json (``stop_reason``).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+
+from .campaign import RunDir, _now, _write_atomic, reconcile
+from .config import Config, ConfigError, prior_costs
+from .gp import GPSettings
+from .history import History, as_float, columns
+from .mf_loop import MFProposal, MultiFidelityOptimizer
+from .objectives import Evaluation, Objective
+from .optim import MaximiserSettings
+
+
+def make_mf_optimizer(cfg: Config) -> MultiFidelityOptimizer:
+    """The multi-fidelity optimiser a config describes (at the prior costs)."""
+    o, fid = cfg.optimizer, cfg.fidelity
+    gp = GPSettings(
+        kernel=o.kernel,
+        ard=o.ard,
+        restarts=o.restarts,
+        prior_mean=o.prior_mean,
+        noise=o.noise or None,
+    )
+    return MultiFidelityOptimizer(
+        cfg.bounds,
+        prior_costs(cfg.objective, fid),
+        fid.budget,
+        cfg.seed,
+        initial=tuple(fid.initial) or None,
+        gp_settings=gp,
+        max_settings=MaximiserSettings(o.raw_samples, o.starts, o.duplicate_tol),
+        margin_units=o.margin_units,
+        eta=o.eta,
+        memory=o.memory,
+        stop_tolerance=fid.stop_tolerance,
+    )
+
+
+def level_objectives(cfg: Config, out: Path | None = None) -> list[Objective]:
+    """One objective per level of ``cfg.fidelity.levels``, cheapest first."""
+    from .objectives import AnalyticLevel, Command
+
+    o, levels = cfg.objective, cfg.fidelity.levels
+    if o.kind == "plate":
+        from .objectives.plate import Plate
+
+        run = Path(out).resolve() if out is not None else None
+        return [
+            Plate.from_config(
+                replace(o, resolution=lev),
+                cfg.bounds.tolist(),
+                str(run / "ib-cache") if run else None,
+                str(run / "checkpoints") if run else None,
+            )
+            for lev in levels
+        ]
+    if o.kind == "command":
+        return [
+            Command(
+                o.command,
+                cfg.names,
+                cfg.bounds.tolist(),
+                key=o.key,
+                timeout=o.timeout or None,
+                shell=o.shell,
+                workdir=o.workdir or None,
+                sense=o.sense,
+                fields={"fidelity": lev},
+            )
+            for lev in levels
+        ]
+    return [AnalyticLevel(o.kind, lev) for lev in levels]
+
+
+def level_costs(cfg: Config, observations, walls: dict[int, float]) -> tuple[float, ...]:
+    """The cost of one evaluation per level (module docstring), in seconds when any
+    level is measured, else in prior units."""
+    prior = prior_costs(cfg.objective, cfg.fidelity)
+    if cfg.fidelity.cost == "prior":
+        return prior
+    n = len(prior)
+    means: list[float | None] = []
+    for lev in range(n):
+        w = [
+            walls[o.id]
+            for o in observations
+            if o.level == lev and o.status == "ok" and walls.get(o.id, 0.0) > 0
+        ]
+        means.append(float(np.mean(w)) if w else None)
+    seen = [lev for lev in range(n) if means[lev] is not None]
+    if not seen:
+        return prior
+    per_unit = sum(means[lev] for lev in seen) / sum(prior[lev] for lev in seen)
+    return tuple(
+        means[lev] if means[lev] is not None else prior[lev] * per_unit for lev in range(n)
+    )
+
+
+@dataclass
+class MFResult:
+    """The summary of a multi-fidelity campaign (result.json; ``--json``)."""
+
+    best_x: dict[str, float] | None
+    best_value: float | None
+    evaluations: int
+    failed: int
+    iterations: int
+    predicted_x: dict[str, float] | None
+    predicted_mean: float | None
+    predicted_sd: float | None
+    wall_s: float
+    out: str | None
+    cost: float
+    budget: float
+    evaluations_per_level: dict[str, int]
+    cost_per_level: dict[str, float]
+    wall_s_per_level: dict[str, float]
+    costs: dict[str, float]
+    level_errors: dict[str, float | None]
+    stop_reason: str
+    stop_rule: list[dict]
+
+    def to_dict(self) -> dict:
+        return dict(self.__dict__)
+
+    def describe(self) -> list[str]:
+        """Lines for the terminal: per level, then why the campaign stopped."""
+        out = []
+        for lev, n in self.evaluations_per_level.items():
+            err = self.level_errors.get(lev)
+            out.append(
+                f"  {lev}: {n} evaluations, cost {self.cost_per_level[lev]:.4g} top-level "
+                f"evaluations ({self.wall_s_per_level[lev]:.0f} s), "
+                f"one costs {self.costs[lev]:.4g}"
+                + ("" if err is None else f", level error {err:.4g}")
+            )
+        out.append(f"cost: {self.cost:.4g} of {self.budget:g} top-level evaluations")
+        out.append(f"stopped: {self.stop_reason}")
+        return out
+
+
+class MFCampaign:
+    """Runs a configured multi-fidelity optimisation, optionally durable in a run
+    directory (the interface of campaign.Campaign)."""
+
+    def __init__(
+        self, cfg: Config, out: str | Path | None = None, progress: bool = True, echo=None
+    ):
+        self.cfg = cfg
+        self.levels = cfg.fidelity.levels
+        self.out = RunDir(Path(out)) if out else None
+        self.progress = progress
+        self.echo = echo or (lambda line: None)
+        try:
+            self.opt = make_mf_optimizer(cfg)
+        except ValueError as e:
+            raise ConfigError(f"fidelity: {e}") from None
+        self.members = [m.name for m in self.opt.members]
+        self.cols = columns(cfg.names, self.members, fidelity=True)
+        self.history = History(self.out.history, self.cols) if self.out else None
+        self.objectives = level_objectives(cfg, self.out.path if self.out else None)
+        self.walls: dict[int, float] = {}
+        self.rows: list[dict] = []
+        self._started: dict[int, str] = {}
+        self._opened = False
+        self._t0 = time.time()
+
+    # -- persistence ---------------------------------------------------------------
+    def state(self) -> dict:
+        st = self.opt.state()
+        st["walls"] = {str(k): v for k, v in sorted(self.walls.items())}
+        return st
+
+    def _save(self) -> None:
+        if self.out:
+            _write_atomic(self.out.state, json.dumps(self.state()))
+
+    def _resume(self, state: dict) -> None:
+        if state.get("kind") != "multi-fidelity":
+            raise ConfigError(f"{self.out.state}: not a multi-fidelity run")
+        self.history.repair()
+        rows = reconcile(self.out, self.cols, state, repair=True, levels=self.levels)
+        try:
+            self.opt.load_state(state)
+            self.walls = {int(k): float(v) for k, v in state.get("walls", {}).items()}
+        except (KeyError, TypeError, ValueError, IndexError) as e:
+            raise ConfigError(f"{self.out.state}: damaged ({type(e).__name__}: {e})") from None
+        by_id = {int(r["id"]): r for r in rows}
+        for pid in sorted(self.opt.s.pending):
+            r = by_id.get(pid)
+            if r is not None:  # finished and recorded, but the tell was not saved
+                self.walls[pid] = float(r["wall_s"] or 0.0)
+                self.opt.tell(pid, as_float(r["objective"]), r["status"])
+        self.rows = rows
+        self._save()
+
+    def open(self) -> None:
+        """As campaign.Campaign.open: the lock, the checks, the resume."""
+        if self.out is None or self._opened:
+            return
+        try:
+            state = self.out.prepare(self.cfg)
+            if state is not None:
+                self._resume(state)
+            self.out.write_meta(self.cfg, resumed=state is not None)
+            self._save()
+        except BaseException:
+            self.out.lock.release()
+            raise
+        self._opened = True
+
+    # -- the loop ------------------------------------------------------------------
+    def _set_costs(self) -> None:
+        self.opt.set_costs(level_costs(self.cfg, self.opt.s.observations, self.walls))
+
+    def _best_top(self) -> float | None:
+        _, y = self.opt.data(self.opt.top)
+        return float(np.max(y)) if len(y) else None
+
+    def _no_data(self) -> bool:
+        return self.opt.s.issued_initial == len(self.opt.s.initial) and any(
+            not len(self.opt.data(lev)[1]) for lev in range(self.opt.levels)
+        )
+
+    def _stop_asking(self, t0: float) -> str | None:
+        o, opt = self.cfg.optimizer, self.opt
+        issued = len(opt.s.observations) + len(opt.s.pending)
+        if o.max_evaluations and issued >= o.max_evaluations:
+            return f"max_evaluations: {issued} evaluations issued"
+        if o.max_wall_s and time.time() - t0 >= o.max_wall_s:
+            return f"max_wall_s: {o.max_wall_s:g} s of this session"
+        best = self._best_top()
+        if best is not None and best >= o.target:
+            return f"target: the best top-level value {best:.6g} >= {o.target:g}"
+        if self._no_data() and not opt.s.pending:
+            return "no successful evaluation at some level: the model cannot be fitted"
+        return None
+
+    def stop_reason(self, t0: float) -> str:
+        opt = self.opt
+        why = self._stop_asking(t0)
+        if why:
+            return why
+        rule = opt.stop_reason()
+        if rule is not None:
+            return (
+                f"stop rule: the largest expected improvement at {self.levels[rule['level']]} "
+                f"({rule['max_ei']:.3g}) fell below fidelity.stop_tolerance x its error = "
+                f"{rule['tolerance']:g} x {rule['error']:.4g} = "
+                f"{rule['tolerance'] * rule['error']:.3g} (before evaluation {rule['at']})"
+            )
+        return (
+            f"budget: {opt.spent:.4g} of {opt.budget:g} top-level evaluations spent; "
+            "another top-level evaluation does not fit"
+        )
+
+    def _row(self, p: MFProposal, ev: Evaluation, started: str) -> dict:
+        row = {
+            "id": p.id,
+            "phase": p.phase,
+            "iteration": p.iteration,
+            **dict(zip(self.cfg.names, p.x, strict=True)),
+            "objective": ev.value,
+            "status": ev.status,
+            "member": "" if p.member is None else self.members[p.member],
+            "fidelity": self.levels[p.level],
+            "wall_s": self.walls[p.id],
+            "started": started,
+            "finished": _now(),
+            "error": ev.error.replace("\n", " | "),
+            "info": json.dumps(ev.info, default=float) if ev.info else "",
+        }
+        for pre, vals in (("p_", p.probabilities), ("G_", p.gains)):
+            if vals is not None:
+                row.update({f"{pre}{m}": float(v) for m, v in zip(self.members, vals, strict=True)})
+        return row
+
+    def _finish_one(self, p: MFProposal, ev: Evaluation, bar) -> None:
+        started = self._started.pop(p.id, _now())
+        self.walls[p.id] = float(ev.info.pop("wall_s", 0.0))
+        self.opt.tell(p.id, ev.value, ev.status)
+        row = self._row(p, ev, started)
+        if self.history:
+            self.history.append(row)
+        self._save()
+        self.rows.append({k: "" if v is None else str(v) for k, v in row.items()})
+        self._set_costs()
+        line = self._line(p, ev)
+        if bar is not None:
+            bar.write(line, file=sys.stdout)
+            sys.stdout.flush()
+            bar.update(1)
+        self.echo(line)
+
+    def _line(self, p: MFProposal, ev: Evaluation) -> str:
+        opt = self.opt
+        pt = " ".join(f"{k}={v:+.4f}" for k, v in zip(self.cfg.names, p.x, strict=True))
+        best = self._best_top()
+        val = f"{ev.value:+.6g}" if ev.status == "ok" else "FAILED"
+        tag = "initial" if p.phase == "initial" else f"it {p.iteration:3d}"
+        who = {"initial": "LHS", "final": "argmax mean"}.get(p.phase)
+        who = who or self.members[p.member]
+        best_s = f"{best:+.6g}" if best is not None else "-"
+        line = (
+            f"#{p.id:<4d} [cost {opt.spent:7.3f}/{opt.budget:g}] {tag}  "
+            f"{self.levels[p.level]:>8}  {pt}  f={val}  top best={best_s}  {who}"
+        )
+        if ev.status != "ok":
+            line += f"  ({ev.error[:120]})"
+        return line
+
+    def run(self, executor=None) -> MFResult:
+        """Run to a stop rule (see campaign.Campaign.run)."""
+        from .executors import InlineExecutor
+
+        t0 = self._t0 = time.time()
+        try:
+            try:
+                self.open()
+            except BaseException:
+                if executor is not None:
+                    executor.shutdown()
+                raise
+            return self._run(executor or InlineExecutor(), t0)
+        finally:
+            if self.out is not None:
+                self.out.lock.release()
+                self._opened = False
+
+    def _ask(self) -> MFProposal | None:
+        self._set_costs()
+        p = self.opt.ask()
+        self._save()  # the stop rule's decisions too, when it returns None
+        return p
+
+    def _run(self, executor, t0: float) -> MFResult:
+        bar = None
+        if self.progress:
+            from tqdm import tqdm
+
+            bar = tqdm(
+                initial=len(self.opt.s.observations),
+                unit="eval",
+                dynamic_ncols=True,
+                file=sys.stderr,
+                leave=False,
+                disable=None,
+            )
+        in_flight: dict = {}
+        resubmit = sorted(self.opt.s.pending.values(), key=lambda p: p.id)
+        self._set_costs()
+        try:
+            while True:
+                while resubmit and len(in_flight) < executor.capacity:
+                    p = resubmit.pop(0)
+                    in_flight[self._submit(executor, p)] = p
+                while (
+                    not resubmit
+                    and len(in_flight) < executor.capacity
+                    and self._stop_asking(t0) is None
+                    and not (self._no_data() and in_flight)
+                ):
+                    p = self._ask()
+                    if p is None:
+                        break
+                    in_flight[self._submit(executor, p)] = p
+                if not in_flight:
+                    break
+                for handle, ev in executor.wait_any(list(in_flight)):
+                    self._finish_one(in_flight.pop(handle), ev, bar)
+        finally:
+            if bar is not None:
+                bar.close()
+            executor.shutdown()
+        if self._no_data():
+            first = next((r["error"] for r in self.rows if r.get("error")), "")
+            where = f"; see {self.out.history}" if self.out else ""
+            raise ConfigError(
+                "objective: every evaluation of the initial design failed at some level"
+                + (f", the first failure: {first[:300]}" if first else "")
+                + where
+            )
+        return self._result(time.time() - t0)
+
+    def _submit(self, executor, p: MFProposal):
+        self._started[p.id] = _now()
+        x = dict(zip(self.cfg.names, p.x, strict=True))
+        return executor.submit(self.objectives[p.level], x)
+
+    def _result(self, wall: float) -> MFResult:
+        self._set_costs()
+        res = summarise(self.cfg, self.opt, self.walls, wall, self.out, self.stop_reason(self._t0))
+        if self.out:
+            _write_atomic(self.out.result, json.dumps(res.to_dict(), indent=1))
+            if self.cfg.plots.enabled:
+                from .plots import plot_run
+
+                plot_run(self.out.path)
+        return res
+
+
+def summarise(cfg, opt, walls, wall, out, stop_reason) -> MFResult:
+    """The summary of an optimiser's state (also what `spanbo report` prints)."""
+    names, levels = cfg.names, cfg.fidelity.levels
+    bx, bv = opt.recommend()
+    px = pm = ps = None
+    if bv is not None:
+        try:
+            x, pm, ps = opt.predicted_optimum()
+            px = dict(zip(names, map(float, x), strict=True))
+        except RuntimeError:  # a level without a successful evaluation: no model
+            pass
+    obs = opt.s.observations
+    counts = opt.counts()
+    errors = opt.level_errors()
+    return MFResult(
+        None if bx is None else dict(zip(names, map(float, bx), strict=True)),
+        bv,
+        len(obs),
+        sum(1 for o in obs if o.status != "ok"),
+        opt.s.iteration,
+        px,
+        pm,
+        ps,
+        wall,
+        str(out.path) if out else None,
+        opt.spent,
+        opt.budget,
+        dict(zip(levels, counts, strict=True)),
+        {lev: n * c for lev, n, c in zip(levels, counts, opt.costs, strict=True)},
+        {
+            lev: float(sum(walls.get(o.id, 0.0) for o in obs if o.level == i))
+            for i, lev in enumerate(levels)
+        },
+        dict(zip(levels, opt.costs, strict=True)),
+        dict(zip(levels, errors, strict=True)),
+        stop_reason,
+        [dict(e, level=levels[e["level"]]) for e in opt.s.exhausted],
+    )
