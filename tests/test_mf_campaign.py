@@ -1,0 +1,365 @@
+"""Multi-fidelity campaigns (`spanbo optimize` with [fidelity]): the history's level and
+wall-time columns, measured costs, several (x, level) pairs in flight, resume after
+SIGKILL equal to an uninterrupted run, the report, the stop rule, bad [fidelity]."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from spanbo.cli import main
+from spanbo.config import ConfigError, from_dict
+from spanbo.history import read_rows
+from spanbo.mf_loop import MFObservation, MultiFidelityOptimizer
+from spanbo.objectives import BraninMF, ForresterMF
+
+ROOT = Path(__file__).resolve().parent.parent
+SCRIPT = ROOT / "tests" / "data" / "mf_command.py"
+ENV = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
+TIMING = {"wall_s", "started", "finished"}
+FAST = "[optimizer]\nraw_samples = 64\nrestarts = 1\nstarts = 2\n[plots]\nenabled = false\n"
+
+
+def command_config(problem="forrester-mf", extra="", fidelity="", levels=("low", "high")):
+    var = "[variables]\nx = [0.0, 1.0]\n"
+    if problem == "branin-mf":
+        var = "[variables]\nx1 = [-5.0, 10.0]\nx2 = [0.0, 15.0]\n"
+    xs = " ".join("{" + n + "}" for n in (["x"] if problem == "forrester-mf" else ["x1", "x2"]))
+    return (
+        "seed = 2\n[objective]\nkind = 'command'\n"
+        f"command = '''{sys.executable} -S {SCRIPT} {problem} {{fidelity}} {xs}{extra}'''\n"
+        + var
+        + FAST
+        + "[fidelity]\n"
+        + ("initial = [5, 3]\n" if levels == ("low", "high") else "")
+        + ("" if levels is None else "levels = [" + ", ".join(f"'{v}'" for v in levels) + "]\n")
+        + fidelity
+    )
+
+
+def optimize(cfg: Path, out: Path, *extra):
+    r = CliRunner().invoke(main, ["optimize", str(cfg), "--out", str(out), "--quiet", *extra])
+    assert r.exit_code == 0, (r.output, r.stderr, r.exception)
+    return r
+
+
+def rows_of(d: Path):
+    return [{k: v for k, v in r.items() if k not in TIMING} for r in read_rows(d / "history.csv")]
+
+
+def test_the_history_names_each_evaluations_level_and_its_wall_time(tmp_path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(
+        command_config(extra=" --sleep 0 0.3", fidelity="budget = 30\nprior_costs = [1, 10]\n")
+    )
+    optimize(cfg, tmp_path / "run", "--max-evaluations", "10")
+    rows = read_rows(tmp_path / "run" / "history.csv")
+    head = list(rows[0])
+    assert head[head.index("member") + 1] == "fidelity" and "wall_s" in head
+    levels = [r["fidelity"] for r in rows]
+    assert set(levels) == {"low", "high"}
+    for r in rows:  # each value is the named level's function at the point
+        x = np.array([[float(r["x"])]])
+        want = ForresterMF.f_level(0 if r["fidelity"] == "low" else 1, x)[0]
+        assert float(r["objective"]) == pytest.approx(want, rel=1e-12, abs=1e-12)
+        assert float(r["wall_s"]) >= (0.0 if r["fidelity"] == "low" else 0.3)
+    res = json.loads((tmp_path / "run" / "result.json").read_text())
+    assert res["evaluations_per_level"] == {lev: levels.count(lev) for lev in ("low", "high")}
+    # the measured cost of a level: the mean wall time of its evaluations, relative to
+    # the top level's; the cost spent counts them so
+    mean = {
+        lev: np.mean([float(r["wall_s"]) for r in rows if r["fidelity"] == lev])
+        for lev in ("low", "high")
+    }
+    assert res["costs"]["high"] == 1.0
+    assert res["costs"]["low"] == pytest.approx(mean["low"] / mean["high"], rel=1e-9)
+    spent = sum(res["evaluations_per_level"][lev] * res["costs"][lev] for lev in mean)
+    assert res["cost"] == pytest.approx(spent, rel=1e-9)
+    assert len(rows) == 10 and sum(r["phase"] == "bo" for r in rows) == 2
+    assert res["stop_reason"] == "max_evaluations: 10 evaluations issued"
+
+
+class NewestFirst:
+    """An executor of two slots that returns the newest evaluation first, so results
+    arrive out of order, and records how many were in flight at each submission."""
+
+    capacity = 2
+
+    def __init__(self):
+        self.jobs, self.count, self.depths = {}, 0, []
+
+    def submit(self, objective, x):
+        self.count += 1
+        self.jobs[self.count] = (objective, x)
+        self.depths.append((len(self.jobs), objective.level))
+        return self.count
+
+    def wait_any(self, handles):
+        from spanbo.campaign import evaluate
+
+        h = max(handles)
+        objective, x = self.jobs.pop(h)
+        return [(h, evaluate(objective, x))]
+
+    def shutdown(self):
+        self.jobs.clear()
+
+
+def test_two_slots_keep_two_point_and_level_pairs_in_flight(tmp_path):
+    from spanbo.mf_campaign import MFCampaign
+
+    cfg = from_dict(
+        {
+            "seed": 2,
+            "objective": {"kind": "forrester-mf"},
+            "optimizer": {"raw_samples": 64, "restarts": 1, "starts": 2},
+            "plots": {"enabled": False},
+            "fidelity": {
+                "levels": ["low", "high"],
+                "budget": 5,
+                "cost": "prior",
+                "initial": [5, 3],
+            },
+        }
+    )
+    ex = NewestFirst()
+    res = MFCampaign(cfg, tmp_path / "run", progress=False).run(ex)
+    rows = read_rows(tmp_path / "run" / "history.csv")
+    assert res.evaluations == len(rows) == len(ex.depths) > 8
+    # every submission after the first found the other slot busy, hedged ones included
+    assert [d for d, _ in ex.depths] == [1] + [2] * (len(ex.depths) - 1)
+    assert {lev for _, lev in ex.depths[8:]} <= {"low", "high"}
+    assert [int(r["id"]) for r in rows] != sorted(int(r["id"]) for r in rows)  # out of order
+
+
+def test_a_process_pool_of_two_runs_the_campaign(tmp_path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(
+        command_config(fidelity="budget = 5\nprior_costs = [1, 10]\ncost = 'prior'\n")
+        + "[executor]\nworkers = 2\n"
+    )
+    optimize(cfg, tmp_path / "run")
+    rows = read_rows(tmp_path / "run" / "history.csv")
+    assert len(rows) > 8 and all(r["status"] == "ok" for r in rows)
+    assert {r["fidelity"] for r in rows if r["phase"] == "initial"} == {"low", "high"}
+
+
+def test_resume_after_sigkill_equals_an_uninterrupted_run(tmp_path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(command_config(fidelity="budget = 6\nprior_costs = [1, 10]\ncost = 'prior'\n"))
+    ref = tmp_path / "ref"
+    optimize(cfg, ref)
+    expected = rows_of(ref)
+    assert len(expected) > 8 and any(r["phase"] == "bo" for r in expected)
+    rng = np.random.default_rng(5)
+    for trial in range(2):
+        out = tmp_path / f"killed{trial}"
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "spanbo.cli",
+                "optimize",
+                str(cfg),
+                "--out",
+                str(out),
+                "--quiet",
+            ],
+            env=ENV,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        deadline = time.time() + 60
+        while not (out / "history.csv").exists() and time.time() < deadline:
+            time.sleep(0.02)
+        time.sleep(float(rng.uniform(0.2, 1.5)))
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        partial = len(read_rows(out / "history.csv"))
+        optimize(cfg, out)
+        assert rows_of(out) == expected, f"trial {trial}: killed after {partial} rows"
+        assert json.loads((out / "result.json").read_text())["cost"] == pytest.approx(
+            json.loads((ref / "result.json").read_text())["cost"], rel=1e-12
+        )
+
+
+def test_report_prints_levels_costs_and_the_top_level_optimum(tmp_path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(command_config(fidelity="budget = 5\nprior_costs = [1, 10]\ncost = 'prior'\n"))
+    optimize(cfg, tmp_path / "run")
+    r = CliRunner().invoke(main, ["report", str(tmp_path / "run"), "--json"])
+    assert r.exit_code == 0, r.output
+    out = r.stdout.strip().splitlines()
+    summary = json.loads(out[-1])
+    rows = read_rows(tmp_path / "run" / "history.csv")
+    n = {lev: sum(r["fidelity"] == lev for r in rows) for lev in ("low", "high")}
+    assert summary["evaluations_per_level"] == n
+    assert summary["cost"] == pytest.approx(0.1 * n["low"] + n["high"], rel=1e-12)
+    assert summary["cost"] <= 5 + 1e-9 and summary["stop_reason"].startswith("budget")
+    text = "\n".join(out)
+    assert f"low: {n['low']} evaluations (0 failed), cost {0.1 * n['low']:.4g}" in text
+    assert f"high: {n['high']} evaluations (0 failed), cost {n['high']:.4g}" in text
+    top = [float(r["objective"]) for r in rows if r["fidelity"] == "high"]
+    assert summary["best_value"] == max(top)
+    assert f"high surrogate optimum: {summary['predicted_mean']:.6g} +/- " in text
+    assert summary["predicted_sd"] >= 0 and "stopped: budget" in text
+    assert len([line for line in out if line.strip().split(" ")[0].isdigit()]) == len(rows)
+    p = CliRunner().invoke(main, ["plot", str(tmp_path / "run")])
+    assert p.exit_code == 0, p.output
+    assert {Path(f).name for f in p.stdout.split()} == {"cost.png", "levels.png"}
+
+
+def test_stop_rule_fires_when_every_level_is_far_within_its_error(tmp_path):
+    # the cheap level is the top one shifted by 1000, so each level's measured error
+    # is exactly 1000; the largest EI of a posterior over this range is far below
+    # 1 x 1000, so the rule must stop the campaign at its first hedged proposal
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(
+        command_config(
+            extra=" --low-is-high --low-shift 1000",
+            fidelity="budget = 8\nprior_costs = [1, 10]\ncost = 'prior'\nstop_tolerance = 1.0\n",
+        )
+    )
+    r = optimize(cfg, tmp_path / "run")
+    res = json.loads((tmp_path / "run" / "result.json").read_text())
+    assert res["evaluations"] == 8  # the nested design: 5 low, 3 high, nothing after
+    assert res["stop_reason"].startswith("stop rule: the largest expected improvement at high")
+    assert "stopped: stop rule" in r.stdout
+    assert [e["level"] for e in res["stop_rule"]] == ["low", "high"]
+    for e in res["stop_rule"]:
+        assert e["error"] == pytest.approx(1000.0, rel=1e-12)
+        assert 0 <= e["max_ei"] < e["tolerance"] * e["error"]
+    assert res["cost"] < 8
+
+
+def test_stop_rule_never_fires_where_the_levels_agree(tmp_path):
+    # both levels are the same function: every level's error is 0, no EI is below 0
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(
+        command_config(
+            extra=" --low-is-high",
+            fidelity="budget = 5\nprior_costs = [1, 10]\ncost = 'prior'\nstop_tolerance = 1e6\n",
+        )
+    )
+    optimize(cfg, tmp_path / "run")
+    res = json.loads((tmp_path / "run" / "result.json").read_text())
+    assert res["stop_rule"] == [] and res["stop_reason"].startswith("budget")
+    assert res["level_errors"] == {"low": 0.0, "high": 0.0}
+    assert res["evaluations"] > 8 and res["cost"] > 5 - 1.0  # until no top one fits
+
+
+def test_level_errors_are_the_mean_change_at_shared_points():
+    opt = MultiFidelityOptimizer([[0.0, 1.0]], (1.0, 10.0, 100.0), 100.0, initial=(3, 2, 1))
+    obs = [
+        (0, [0.1], 0, 1.0),
+        (1, [0.5], 0, 2.0),
+        (2, [0.9], 0, 3.0),
+        (3, [0.1], 1, 1.5),
+        (4, [0.5], 1, 1.0),
+        (5, [0.3], 1, 7.0),  # no low-level evaluation there: not compared
+        (6, [0.5], 2, 4.0),
+    ]
+    opt.s.observations = [MFObservation(i, x, lev, v, "ok") for i, x, lev, v in obs]
+    # D_1 = mean(|1.5 - 1|, |1 - 2|) = 0.75; D_2 = |4 - 1| = 3
+    assert opt.level_changes() == [None, 0.75, 3.0]
+    assert opt.level_errors() == [0.75, 3.0, 3.0]
+
+
+def test_the_command_script_computes_the_packages_levels():
+    for lev, name in enumerate(ForresterMF.levels):
+        p = subprocess.run(
+            [sys.executable, "-S", str(SCRIPT), "forrester-mf", name, "0.3"],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        assert json.loads(p.stdout)["objective"] == pytest.approx(
+            ForresterMF.f_level(lev, np.array([[0.3]]))[0], rel=1e-13
+        )
+    for lev, name in enumerate(BraninMF.levels):
+        p = subprocess.run(
+            [sys.executable, "-S", str(SCRIPT), "branin-mf", name, "1.5", "4"],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        assert json.loads(p.stdout)["objective"] == pytest.approx(
+            BraninMF.f_level(lev, np.array([[1.5, 4.0]]))[0], rel=1e-13
+        )
+
+
+def test_an_analytic_problem_runs_at_its_own_levels_and_costs(tmp_path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(
+        "seed = 1\n[objective]\nkind = 'branin-mf'\n"
+        + FAST
+        + "[fidelity]\nlevels = ['z0', 'z1']\nbudget = 4\ncost = 'prior'\ninitial = [6, 3]\n"
+    )
+    optimize(cfg, tmp_path / "run")
+    res = json.loads((tmp_path / "run" / "result.json").read_text())
+    assert res["costs"] == {"z0": 0.01, "z1": 1.0}  # branin-mf's own, 1 : 100
+    for r in read_rows(tmp_path / "run" / "history.csv"):
+        x = np.array([[float(r["x1"]), float(r["x2"])]])
+        lev = BraninMF.levels.index(r["fidelity"])
+        assert float(r["objective"]) == BraninMF.f_level(lev, x)[0]
+
+
+def test_a_campaign_without_fidelity_writes_no_fidelity_anywhere(tmp_path):
+    cfg = from_dict({"objective": {"kind": "cosine"}})
+    assert "fidelity" not in cfg.to_dict() and not cfg.fidelity.on
+
+
+@pytest.mark.parametrize(
+    "fidelity, key",
+    [
+        ("levels = ['low']\nbudget = 5\nprior_costs = [1]\n", "fidelity.levels"),
+        ("levels = ['low', 'low']\nbudget = 5\nprior_costs = [1, 2]\n", "fidelity.levels"),
+        ("levels = ['low', 'high']\nprior_costs = [1, 10]\n", "fidelity.budget"),
+        ("levels = ['low', 'high']\nbudget = 1\nprior_costs = [1, 10]\n", "fidelity.budget"),
+        ("levels = ['low', 'high']\nbudget = 5\n", "fidelity.prior_costs"),
+        ("levels = ['low', 'high']\nbudget = 5\nprior_costs = [1]\n", "fidelity.prior_costs"),
+        ("levels = ['low', 'high']\nbudget = 5\nprior_costs = [0, 1]\n", "fidelity.prior_costs"),
+        ("levels = ['a b', 'high']\nbudget = 5\nprior_costs = [1, 10]\n", "fidelity.levels[0]"),
+        (
+            "levels = ['low', 'high']\nbudget = 5\nprior_costs = [1, 10]\ncost = 'x'\n",
+            "fidelity.cost",
+        ),
+    ],
+)
+def test_bad_fidelity_tables_name_their_key(fidelity, key):
+    import tomllib
+
+    with pytest.raises(ConfigError) as e:
+        from_dict(tomllib.loads(command_config(fidelity=fidelity, levels=None)))
+    assert str(e.value).startswith(key + ":"), str(e.value)
+
+
+def test_measured_costs_are_mean_wall_times_and_priors_scaled_until_measured():
+    from spanbo.mf_campaign import level_costs
+
+    cfg = from_dict(
+        {
+            "objective": {"kind": "plate"},
+            "fidelity": {"levels": ["quick", "standard"], "budget": 14},
+        }
+    )
+    obs = [MFObservation(0, [0.1, 0.1], 0, 1.0, "ok"), MFObservation(1, [0.2, 0.2], 0, 1.1, "ok")]
+    walls = {0: 10.0, 1: 20.0}
+    # quick measured (mean 15 s), standard not yet: its prior 12 x 15 s per prior unit
+    assert level_costs(cfg, obs, walls) == (15.0, 180.0)
+    obs += [
+        MFObservation(2, [0.3, 0.3], 1, 1.2, "ok"),
+        MFObservation(3, [0.4, 0.4], 1, None, "failed"),  # not a measurement
+    ]
+    walls.update({2: 300.0, 3: 5.0})
+    assert level_costs(cfg, obs, walls) == (15.0, 300.0)
+    prior = replace(cfg, fidelity=replace(cfg.fidelity, cost="prior"))
+    assert level_costs(prior, obs, walls) == (1.0, 12.0)
