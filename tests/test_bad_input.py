@@ -129,6 +129,7 @@ MALFORMED = [
     FID + "budget = 5\nstop_tolerance = nan\n",
     FID + "budget = 5\ninitial = [3, 5]\n",
     FID + "budget = 5\ninitial = [0, 0]\n",
+    FID + "budget = 5\ninitial = [5, 1]\n",
     FID + "budget = 5\ninitial = [4]\n",
     FID + "budget = 5\nspeed = 3\n",
     FCMD + "levels = ['low', 'high']\nbudget = 5\nprior_costs = [1]\n",

@@ -257,7 +257,7 @@ def test_stop_rule_never_fires_where_the_levels_agree(tmp_path):
 
 
 def test_level_errors_are_the_mean_change_at_shared_points():
-    opt = MultiFidelityOptimizer([[0.0, 1.0]], (1.0, 10.0, 100.0), 100.0, initial=(3, 2, 1))
+    opt = MultiFidelityOptimizer([[0.0, 1.0]], (1.0, 10.0, 100.0), 100.0, initial=(4, 3, 2))
     obs = [
         (0, [0.1], 0, 1.0),
         (1, [0.5], 0, 2.0),

@@ -265,9 +265,9 @@ class FidelityConfig:
                 f"one size per level ({len(self.levels)}), got {len(self.initial)}",
             )
             _check(
-                all(1 <= n <= MAX_INITIAL for n in self.initial),
+                all(2 <= n <= MAX_INITIAL for n in self.initial),
                 f"{p}.initial",
-                f"every size must be in [1, {MAX_INITIAL}]",
+                f"every size must be in [2, {MAX_INITIAL}]",
             )
             _check(
                 list(self.initial) == sorted(self.initial, reverse=True),
