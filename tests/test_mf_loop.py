@@ -76,7 +76,7 @@ def test_a_run_keeps_to_its_budget_ends_at_the_top_and_repeats_for_a_seed():
     for _ in range(2):
         opt = MultiFidelityOptimizer(prob.default_bounds, prob.costs, 7.0, seed=3)
         runs.append(_drive(opt, prob))
-        assert opt.s.spent <= 7.0 + 1e-9 and opt.s.spent > 7.0 - 1.0
+        assert opt.spent <= 7.0 + 1e-9 and opt.spent > 7.0 - 1.0
         assert runs[-1][-1][1] == 1  # the last evaluation is a top-level one,
         assert opt.s.done[-1].phase == "final"  # at the argmax of the top-level mean
         x, v = opt.recommend()
