@@ -119,3 +119,51 @@ def test_a_newline_in_a_command_and_a_non_ascii_name_round_trip_through_toml(tmp
     p = tmp_path / "config.toml"
     p.write_text(to_toml(cfg), encoding="utf-8")
     assert load(p) == cfg
+
+
+def test_the_default_preset_is_the_seed_method_and_owns_the_defaults():
+    from spanbo.config import OptimizerConfig
+    from spanbo.defaults import METHOD, PRESETS
+
+    assert METHOD == "seed"
+    o = from_dict({}).optimizer
+    assert o.method == "seed" and o == OptimizerConfig()
+    assert {k: getattr(o, k) for k in PRESETS["seed"]} == PRESETS["seed"]
+    assert from_dict({"optimizer": {"method": "seed"}}) == from_dict({})
+    assert PRESETS["seed"] == {
+        "kernel": "se",
+        "ard": False,
+        "prior_mean": "data",
+        "restarts": 5,
+        "noise": 0.0,
+        "margin_units": "standardised",
+        "eta": 4.0,
+        "memory": 0.7,
+    }
+
+
+def test_a_preset_fills_only_the_keys_a_config_leaves_out(monkeypatch):
+    from spanbo.defaults import PRESETS
+
+    monkeypatch.setitem(PRESETS, "other", {"kernel": "matern52", "ard": True, "eta": 2.0})
+    o = from_dict({"optimizer": {"method": "other", "eta": 3.0}}).optimizer
+    assert (o.method, o.kernel, o.ard, o.eta, o.memory) == ("other", "matern52", True, 3.0, 0.7)
+    assert from_dict({"optimizer": {"method": "other"}}).optimizer.eta == 2.0
+
+
+def test_an_unknown_preset_is_refused_naming_the_key():
+    assert _err({"optimizer": {"method": "robust"}}).startswith(
+        "optimizer.method: unknown method 'robust' (one of seed)"
+    )
+    assert _err({"optimizer": {"method": 1}}).startswith("optimizer.method: must be a string")
+
+
+def test_a_run_made_before_the_method_key_resumes_as_the_seed_method(monkeypatch):
+    from spanbo.defaults import PRESETS
+
+    old = from_dict({}).to_dict()
+    del old["optimizer"]["method"]
+    assert incompatibilities(old, from_dict({"optimizer": {"method": "seed"}}).to_dict()) == []
+    monkeypatch.setitem(PRESETS, "other", {})
+    diff = incompatibilities(old, from_dict({"optimizer": {"method": "other"}}).to_dict())
+    assert diff == ["optimizer.method ('seed' -> 'other')"]

@@ -143,3 +143,41 @@ def test_cosine_distribution_over_seeds(margin):
         best.append(Campaign(cfg, progress=False).run().best_value)
     assert min(best) >= 0.19
     assert np.median(best) >= 0.1995
+
+
+# The hedged proposals (member, point) on the cosine mixture, 20-point design + 4
+# iterations, seeds 0..2, from the optimiser before presets existed (commit d6c8fbe).
+SEED_METHOD_COSINE = {
+    0: [
+        (2, (0.005182088702641284, 0.04083209288961365)),
+        (6, (0.006986497486739837, 0.0432711299535342)),
+        (0, (0.008276575897196043, 0.04402738048477198)),
+        (1, (-0.031970398500561714, -0.0031624697148799896)),
+    ],
+    1: [
+        (1, (0.03375831739453989, 0.01639136385339746)),
+        (1, (0.03319612680593683, 0.015177053712865972)),
+        (1, (0.03381043401058988, 0.013121789478627244)),
+        (0, (0.034408561830236814, 0.011374472543740216)),
+    ],
+    2: [
+        (1, (-0.01678670827665212, -0.17512048592818952)),
+        (0, (0.0071492695286280985, -0.14882514510471967)),
+        (3, (0.0919707828948056, -0.1152102311308504)),
+        (0, (-0.039004830713742354, -0.17288335709135275)),
+    ],
+}
+
+
+@pytest.mark.parametrize("seed", sorted(SEED_METHOD_COSINE))
+def test_the_seed_preset_proposes_what_the_optimiser_did_before_presets(seed):
+    cfg = from_dict(
+        {
+            "seed": seed,
+            "objective": {"kind": "cosine"},
+            "design": {"initial": 20},
+            "optimizer": {"method": "seed", "iterations": 4},
+        }
+    )
+    got = [(m, x) for phase, m, x, _ in _drive(Optimizer(cfg), 24) if phase == "bo"]
+    assert got == SEED_METHOD_COSINE[seed]

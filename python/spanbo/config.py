@@ -13,6 +13,10 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, get_args, get_origin, get_type_hints
 
+from .defaults import METHOD, PRESETS
+
+_SEED = PRESETS[METHOD]
+
 
 MF_KINDS = ("forrester-mf", "branin-mf", "hartmann3-mf")
 
@@ -99,24 +103,29 @@ class DesignConfig:
 
 @dataclass(frozen=True)
 class OptimizerConfig:
+    """``method`` names a preset (defaults.PRESETS) that fills the keys it names which
+    the configuration leaves out; the defaults here are the default preset's."""
+
+    method: str = METHOD
     iterations: int = 15
     max_evaluations: int = 0  # 0 = no limit beyond iterations
     max_wall_s: float = 0.0  # 0 = no limit
     target: float = math.inf  # stop once the best value reaches it
-    kernel: str = "se"
-    ard: bool = False
-    prior_mean: str = "data"
-    restarts: int = 5
-    noise: float = 0.0  # fixed noise std (standardised units); 0 = fitted
-    margin_units: str = "standardised"
-    eta: float = 4.0
-    memory: float = 0.7
+    kernel: str = _SEED["kernel"]
+    ard: bool = _SEED["ard"]
+    prior_mean: str = _SEED["prior_mean"]
+    restarts: int = _SEED["restarts"]
+    noise: float = _SEED["noise"]  # fixed noise std (standardised units); 0 = fitted
+    margin_units: str = _SEED["margin_units"]
+    eta: float = _SEED["eta"]
+    memory: float = _SEED["memory"]
     raw_samples: int = 1024
     starts: int = 5
     duplicate_tol: float = 1e-4
     fantasy: str = "believer"  # pending points in parallel runs: believer or liar
 
     def validate(self, p: str) -> None:
+        _check(self.method in PRESETS, f"{p}.method", "must be one of " + ", ".join(PRESETS))
         _check(
             0 <= self.iterations <= MAX_ITERATIONS,
             f"{p}.iterations",
@@ -312,6 +321,17 @@ def _section(cls, raw: Any, name: str):
     return obj
 
 
+def _with_preset(raw: dict[str, Any]) -> dict[str, Any]:
+    """The optimizer table with its preset's values for the keys it leaves out."""
+    method = _coerce("optimizer.method", raw.get("method", METHOD), str)
+    _check(
+        method in PRESETS,
+        "optimizer.method",
+        f"unknown method {_short(method)} (one of " + ", ".join(PRESETS) + ")",
+    )
+    return {**PRESETS[method], **raw}
+
+
 def _variables(raw: Any) -> tuple[tuple[str, float, float], ...]:
     from .history import is_reserved
 
@@ -355,7 +375,10 @@ def from_dict(raw: dict[str, Any]) -> Config:
         _check(kw["seed"] >= 0, "seed", "must be >= 0")
     for name, cls in SECTIONS.items():
         if name in raw:
-            kw[name] = _section(cls, raw[name], name)
+            sec = raw[name]
+            if name == "optimizer" and isinstance(sec, dict):
+                sec = _with_preset(sec)
+            kw[name] = _section(cls, sec, name)
     obj = kw.get("objective", ObjectiveConfig())
     if "variables" in raw:
         kw["variables"] = _variables(raw["variables"])
@@ -506,9 +529,14 @@ RESUMABLE = {
 }
 
 
+# Keys added after runs were made, with the value every run made before them had.
+ADDED = {("optimizer", "method"): "seed"}
+
+
 def incompatibilities(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
     """Keys whose values differ between a stored and a new resolved config and that
-    define the study (so a run cannot be resumed with them changed)."""
+    define the study (so a run cannot be resumed with them changed). A key of
+    ``ADDED`` missing from the stored one has the value it had before the key existed."""
     out = []
     for sec in sorted(set(old) | set(new)):
         a, b = old.get(sec), new.get(sec)
@@ -517,8 +545,9 @@ def incompatibilities(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
             for k in sorted(set(a) | set(b)):
                 if (sec, "*") in RESUMABLE or (sec, k) in RESUMABLE:
                     continue
-                if a.get(k) != b.get(k):
-                    out.append(f"{sec}.{k} ({a.get(k)!r} -> {b.get(k)!r})")
+                va, vb = a.get(k, ADDED.get((sec, k))), b.get(k, ADDED.get((sec, k)))
+                if va != vb:
+                    out.append(f"{sec}.{k} ({va!r} -> {vb!r})")
         elif a != b:
             out.append(f"{sec} ({a!r} -> {b!r})")
     return out
