@@ -1,5 +1,5 @@
-"""Defaults: the plate case's, read from the flow solver, and the configuration
-`spanbo optimize` runs when given none.
+"""Defaults: the plate case's, read from the flow solver, the configuration
+`spanbo optimize` runs when given none, and the optimiser's presets.
 
 The plate case's defaults and limits (angle of attack, Reynolds number, amplitude,
 frequency, transient, periods, resolution presets) are owned by the solver
@@ -8,7 +8,7 @@ Python module writes one of them down again.
 
 The default configuration is the study's campaign at the quick resolution (the same as
 configs/paper-quick.toml, which a test keeps equal); the plate's own parameters take the
-solver's defaults.
+solver's defaults. ``[optimizer] method`` names one of the presets.
 """
 
 from __future__ import annotations
@@ -65,6 +65,26 @@ def rule(name: str) -> str:
 
 DEFAULT_NAME = "paper-quick"
 
+# Optimiser presets. A preset gives the optimizer keys it names the values a
+# configuration does not set itself; config.py's OptimizerConfig takes the default
+# preset's values as its defaults. "seed": the study's method exactly (the isotropic
+# squared-exponential GP, a constant prior mean at the sample mean, hyperparameters by
+# maximum likelihood with fitted noise, the nine-member hedge with eta = 4 and memory
+# 0.7, PI/EI margins in standardised units).
+METHOD = "seed"
+PRESETS: dict[str, dict] = {
+    "seed": {
+        "kernel": "se",
+        "ard": False,
+        "prior_mean": "data",
+        "restarts": 5,
+        "noise": 0.0,
+        "margin_units": "standardised",
+        "eta": 4.0,
+        "memory": 0.7,
+    },
+}
+
 DEFAULT_TOML = """
 seed = 0
 
@@ -80,6 +100,7 @@ k = [0.0, 1.0]
 initial = 20
 
 [optimizer]
+method = "seed"
 iterations = 15
 
 [executor]
