@@ -130,7 +130,9 @@ def test_cli_budget_runs_and_bad_input():
         main, ["test-function", "forrester-mf", "--budget", "6", "--single-fidelity", "--json"]
     )
     d = json.loads(r.output.strip().splitlines()[-1])
-    assert r.exit_code == 0 and d["cost"] == 6 and d["evaluations_per_level"] == {"low": 0, "high": 6}
+    assert (
+        r.exit_code == 0 and d["cost"] == 6 and d["evaluations_per_level"] == {"low": 0, "high": 6}
+    )
     for argv in (
         ["test-function", "forrester-mf"],
         ["test-function", "branin", "--budget", "5"],

@@ -161,9 +161,7 @@ def test_an_interrupted_run_continues_from_its_checkpoint(tmp_path):
     cp = RunCheckpoint(tmp_path / "cp.npz", every_s=1e9)
     # chunks of a step or two, so the interruption comes before the end on any machine
     with pytest.raises(KeyboardInterrupt):
-        run_plate(
-            spec, tmp_path / "cache", _interrupt_after(5), checkpoint=cp, chunk_seconds=1e-6
-        )
+        run_plate(spec, tmp_path / "cache", _interrupt_after(5), checkpoint=cp, chunk_seconds=1e-6)
     assert cp.path.exists()
     prog = cp.progress()
     assert prog["step"] >= 5 and prog["total_steps"] == whole.steps and prog["age_s"] >= 0

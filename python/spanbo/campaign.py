@@ -634,9 +634,7 @@ def load_run(path: str | Path) -> tuple[Config, list[dict], dict]:
     # the state first: a running driver appends a row before it saves the state
     state = read_state(rd.state)
     fid = cfg.fidelity
-    cols = columns(
-        cfg.names, [m.name for m in portfolio(cfg.optimizer.portfolio)], fidelity=fid.on
-    )
+    cols = columns(cfg.names, [m.name for m in portfolio(cfg.optimizer.portfolio)], fidelity=fid.on)
     return cfg, reconcile(rd, cols, state, repair=False, levels=fid.levels), state
 
 

@@ -113,7 +113,6 @@ def check_available(cfg_executor) -> None:
         _check_reachable(e.address)
 
 
-
 def job_name(out: str | Path | None) -> str:
     """The batch-system name of a campaign's jobs: one per run directory."""
     if out is None:

@@ -47,8 +47,12 @@ def table(runs: list[dict], problems, budgets) -> list[str]:
     ]
     for kind in problems:
         for c in budgets:
-            mf = [r for r in runs if r["problem"] == kind and r["budget"] == c and r["mode"] == "mf"]
-            sf = [r for r in runs if r["problem"] == kind and r["budget"] == c and r["mode"] == "sf"]
+            mf = [
+                r for r in runs if r["problem"] == kind and r["budget"] == c and r["mode"] == "mf"
+            ]
+            sf = [
+                r for r in runs if r["problem"] == kind and r["budget"] == c and r["mode"] == "sf"
+            ]
             if not mf or not sf:
                 continue
             rm = np.array([r["regret"] for r in mf])

@@ -83,7 +83,11 @@ def _evals(run_dir: Path) -> list[dict]:
     cols = list(rows[0])
     names = cols[cols.index("iteration") + 1 : cols.index("objective")]
     return [
-        {"phase": r["phase"], "x": tuple(r[n] for n in names), "wall_s": as_float(r["wall_s"]) or 0.0}
+        {
+            "phase": r["phase"],
+            "x": tuple(r[n] for n in names),
+            "wall_s": as_float(r["wall_s"]) or 0.0,
+        }
         for r in rows
     ]
 
@@ -114,15 +118,23 @@ def compare(out: Path, workers: int) -> dict | None:
         "design_ratio_min": min(ratios) if ratios else None,
         "design_ratio_max": max(ratios) if ratios else None,
     }
-    print(f"{one['config']}: {one['evaluations']} evaluations, {one['threads']} solver thread(s) each")
-    print(f"workers = 1: {one['wall_s']:.1f} s (finished {one.get('finished', '?')}); "
-          f"workers = {workers}: {many['wall_s']:.1f} s (finished {many.get('finished', '?')})")
-    print(f"occupancy: {occ1:.3f} with 1 worker, {occw:.3f} with {workers}; "
-          f"summed evaluation time {s1:.0f} s vs {sw:.0f} s (ratio {s1 / sw:.3f})")
+    print(
+        f"{one['config']}: {one['evaluations']} evaluations, {one['threads']} solver thread(s) each"
+    )
+    print(
+        f"workers = 1: {one['wall_s']:.1f} s (finished {one.get('finished', '?')}); "
+        f"workers = {workers}: {many['wall_s']:.1f} s (finished {many.get('finished', '?')})"
+    )
+    print(
+        f"occupancy: {occ1:.3f} with 1 worker, {occw:.3f} with {workers}; "
+        f"summed evaluation time {s1:.0f} s vs {sw:.0f} s (ratio {s1 / sw:.3f})"
+    )
     if ratios:
-        print(f"same design points ({len(ratios)}): time with {workers} workers / with 1: median "
-              f"{res['design_ratio_median']:.3f} (range {res['design_ratio_min']:.3f} to "
-              f"{res['design_ratio_max']:.3f})")
+        print(
+            f"same design points ({len(ratios)}): time with {workers} workers / with 1: median "
+            f"{res['design_ratio_median']:.3f} (range {res['design_ratio_min']:.3f} to "
+            f"{res['design_ratio_max']:.3f})"
+        )
     print(f"speed-up: {res['speed_up']:.2f}x = {workers} x {occw / occ1:.3f} x {s1 / sw:.3f}")
     return res
 
@@ -141,8 +153,11 @@ def main() -> None:
     ap.add_argument("--iterations", type=int)
     ap.add_argument("--out", default="runs/parallel-bench")
     ap.add_argument("--only", type=int, help="run only this worker count (1 or --workers)")
-    ap.add_argument("--compare", action="store_true",
-                    help="only print the speed-up and its factors from the records in OUT")
+    ap.add_argument(
+        "--compare",
+        action="store_true",
+        help="only print the speed-up and its factors from the records in OUT",
+    )
     a = ap.parse_args()
     if a.workers < 2:
         _fail("error: --workers: must be at least 2")
