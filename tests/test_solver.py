@@ -150,9 +150,7 @@ def test_an_interrupted_run_continues_from_its_checkpoint(tmp_path):
     cp = RunCheckpoint(tmp_path / "cp.npz", every_s=1e9)
     # chunks of a step or two, so the interruption comes before the end on any machine
     with pytest.raises(KeyboardInterrupt):
-        run_plate(
-            spec, tmp_path / "cache", _interrupt_after(5), checkpoint=cp, chunk_seconds=1e-6
-        )
+        run_plate(spec, tmp_path / "cache", _interrupt_after(5), checkpoint=cp, chunk_seconds=1e-6)
     assert cp.path.exists()
     prog = cp.progress()
     assert prog["step"] >= 5 and prog["total_steps"] == whole.steps and prog["age_s"] >= 0
@@ -183,23 +181,29 @@ def test_a_checkpoint_of_another_case_is_refused(tmp_path):
         run_plate(PlateSpec(A=1.0, k=0.49, **SHORT), None, checkpoint=cp)
 
 
-def test_evaluate_cli_resumes_after_sigterm(tmp_path):
+def test_evaluate_cli_stops_within_3_s_of_sigterm_and_resumes(tmp_path):
     import signal
     import time
 
+    from spanbo.solver import RunCheckpoint
+
     out = tmp_path / "ev"
     args = [sys.executable, "-m", "spanbo.cli", "evaluate", "--A", "0.8", "--k", "0.6"]
-    args += ["--t-skip", "0.1", "--t-end", "3", "--quiet", "--json", "--out", str(out)]
+    args += ["--t-skip", "0.1", "--t-end", "6", "--quiet", "--json", "--out", str(out)]
     args += ["--cache-dir", str(tmp_path / "cache")]
     proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     deadline = time.time() + 300
     while not list((tmp_path / "cache").glob("*.npy")) and time.time() < deadline:
-        time.sleep(0.2)
-    time.sleep(2.0)  # some steps past the setup
+        time.sleep(0.05)
+    time.sleep(1.5)  # some steps past the setup
+    sent = time.monotonic()
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=300)
+    took = time.monotonic() - sent
     assert proc.returncode == 143, err
+    assert took < 3.0, f"exited {took:.1f} s after SIGTERM"
     assert "state saved" in err and (out / "checkpoint.npz").exists()
+    assert RunCheckpoint(out / "checkpoint.npz").progress()["step"] > 0
     assert not (out / "run.json").exists()
     p = _cli(*args[3:])
     assert p.returncode == 0, p.stderr
@@ -210,6 +214,34 @@ def test_evaluate_cli_resumes_after_sigterm(tmp_path):
     assert forces.shape == (res["steps"], 4) and np.all(np.diff(forces[:, 0]) > 0)
     again = _cli(*args[3:])
     assert again.returncode == 2 and "not empty" in again.stderr
+
+
+def test_sigterm_stops_the_force_system_build_at_once(tmp_path):
+    """The standard grid's build takes seconds in one call into the solver; SIGTERM
+    (as SystemExit, the way `evaluate` and pool workers take it) ends it within a
+    batch, and the solver runs normally afterwards."""
+    import os
+    import signal
+    import threading
+    import time
+
+    from spanbo.solver import call_stoppable, sigterm_as_exit
+
+    kw = dict(a=1.0, k=0.49, resolution="standard", t_skip=0.1, t_end=0.2)
+    timer = threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGTERM))
+    t0 = time.monotonic()
+    try:
+        with pytest.raises(SystemExit), sigterm_as_exit():
+            timer.start()
+            call_stoppable(_solver.PlateSimulation, **kw)  # about 9 s on 2 cores
+    finally:
+        timer.cancel()
+    took = time.monotonic() - t0
+    assert 1.0 <= took < 3.0, f"the build went on {took - 1.0:.1f} s after SIGTERM"
+    # the request is withdrawn: the next call runs to its end
+    sim = call_stoppable(_solver.PlateSimulation, **dict(kw, resolution="quick"))
+    call_stoppable(sim.advance, 3)
+    assert sim.steps == 3
 
 
 def test_plate_objective_keeps_one_checkpoint_per_case(tmp_path):

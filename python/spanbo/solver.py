@@ -3,8 +3,9 @@
 `run_plate(spec)` sets up `spanbo._solver.PlateSimulation`, takes its factorised
 immersed-boundary force systems from an on-disk cache when one matches the
 (grid, body, time step) key (and stores them there otherwise), advances it in chunks
-of about half a second with the GIL released (so Ctrl-C is answered between chunks
-and a progress callback sees every chunk), and returns the period-averaged
+of about half a second with the GIL released (in a helper thread, so SIGTERM and
+Ctrl-C are answered within a step, see `call_stoppable`, and a progress callback sees
+every chunk), and returns the period-averaged
 coefficients, the power term and the power factor. Given a `RunCheckpoint`, it saves
 the run's state every few minutes and when interrupted, and a later `run_plate` of the
 same case continues from there.
@@ -198,6 +199,64 @@ def sigterm_as_exit():
         signal.signal(signal.SIGTERM, old)
 
 
+def call_stoppable(fn, *args, **kwargs):
+    """``fn(*args, **kwargs)`` (a long solver call: the force-system build, a chunk of
+    steps) such that SIGTERM and Ctrl-C are answered within a step. Python runs signal
+    handlers in the main thread only, and only between its own instructions, never
+    while that thread is inside the solver; so the call runs in a helper thread while
+    the main thread waits. A KeyboardInterrupt or SystemExit raised while it waits asks
+    the solver to stop at its next check (``_solver.request_stop``: between the build's
+    batches, between steps), waits for the call to return and is raised again; the
+    simulation is then in a state to checkpoint. Outside the main thread (a Dask
+    worker) no signal arrives, and ``fn`` runs directly."""
+    import threading
+
+    from . import _solver
+
+    if threading.current_thread() is not threading.main_thread():
+        return fn(*args, **kwargs)
+    box: dict = {}
+    lock = threading.Lock()
+    done = threading.Event()
+
+    def target():
+        # a stop that came before this thread began (while it was being started)
+        # cancels the call: the main thread is already on its way out
+        with lock:
+            if box.get("cancelled"):
+                done.set()
+                return
+            box["began"] = True
+        try:
+            box["value"] = fn(*args, **kwargs)
+        except BaseException as e:  # noqa: BLE001 - handed to the main thread
+            box["error"] = e
+        finally:
+            done.set()
+
+    try:
+        _solver.clear_stop()
+        threading.Thread(target=target, name="spanbo-solver", daemon=True).start()
+        while not done.wait(0.1):
+            pass
+    except BaseException:
+        with lock:
+            box["cancelled"] = True
+            began = box.get("began", False)
+        if began:
+            _solver.request_stop()
+            while not done.is_set():  # a step at most; a second signal waits too
+                try:
+                    done.wait()
+                except BaseException:  # noqa: BLE001, S110
+                    pass
+            _solver.clear_stop()
+        raise
+    if "error" in box:
+        raise box["error"]
+    return box["value"]
+
+
 class CheckpointError(ValueError):
     """A checkpoint that cannot be resumed here: another case, or a damaged file."""
 
@@ -327,7 +386,8 @@ def run_plate(
     keys = PlateSimulation.keys(**spec.kwargs()) if cache.path or checkpoint else []
     saved = checkpoint.load(spec, keys) if checkpoint is not None else None
     factors = cache.load(keys) if cache.path else []
-    sim = PlateSimulation(**spec.run_kwargs(), factors=factors or None)
+    sim = call_stoppable(PlateSimulation, **spec.run_kwargs(), factors=factors or None)
+    del factors
     setup = dict(sim.setup_info())
     if not setup["from_cache"]:
         cache.save(sim.factors())
@@ -348,7 +408,7 @@ def run_plate(
     try:
         while sim.remaining > 0:
             c0 = time.time()
-            info = sim.advance(chunk)
+            info = call_stoppable(sim.advance, chunk)
             spent = time.time() - c0
             if progress is not None:
                 progress(sim.steps, total, info)

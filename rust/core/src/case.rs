@@ -356,6 +356,9 @@ impl PlateRun {
         let body = Body::flat_plate(&case.plate(), case.domain.h)?;
         let ops = Operators::new(&grid);
         let fdm = Simulation::solver(&ops, &params)?;
+        if crate::interrupt::requested() {
+            return Err(IbError::Interrupted.into());
+        }
         let fluid_setup_s = t0.elapsed().as_secs_f64();
         let t1 = std::time::Instant::now();
         let coefs = stage_coefs(&Scheme::new(params.scheme), &params);
@@ -452,7 +455,8 @@ impl PlateRun {
         self.setup.total_steps.saturating_sub(self.sim.steps())
     }
 
-    /// Advances by at most `n` steps (never past `t_end`). On return the discrete
+    /// Advances by at most `n` steps (never past `t_end`), fewer when a stop is
+    /// requested ([`crate::interrupt`]; at least one). On return the discrete
     /// divergence is zero to round-off; an error (non-finite fields, CFL exceeded)
     /// leaves the run stopped.
     pub fn advance(&mut self, n: u64) -> Result<StepInfo, CaseError> {
@@ -463,7 +467,15 @@ impl PlateRun {
                 ..Default::default()
             });
         }
-        Ok(self.sim.advance(n)?)
+        // whole steps only, so a stop request leaves a state to save and continue from
+        let mut last = self.sim.advance(1)?;
+        for _ in 1..n {
+            if crate::interrupt::requested() {
+                break;
+            }
+            last = self.sim.advance(1)?;
+        }
+        Ok(last)
     }
 
     /// The state to continue this run from later (see [`PlateRun::restore`]).

@@ -127,6 +127,8 @@ pub enum IbError {
     BadFactorData(&'static str),
     /// The stream operator failed (its own error, as text).
     Operator(String),
+    /// A stop was requested ([`crate::interrupt`]) before the build finished.
+    Interrupted,
 }
 
 impl std::fmt::Display for IbError {
@@ -169,6 +171,7 @@ impl std::fmt::Display for IbError {
             }
             IbError::BadFactorData(why) => write!(f, "cached force factor is malformed: {why}"),
             IbError::Operator(why) => write!(f, "stream operator failed: {why}"),
+            IbError::Interrupted => write!(f, "force-system build interrupted"),
         }
     }
 }
@@ -719,6 +722,9 @@ impl IbSystem {
         let mut s_buf = PackedCholesky::square_buffer(n);
         let mut j0 = 0;
         while j0 < n {
+            if crate::interrupt::requested() {
+                return Err(IbError::Interrupted);
+            }
             let m = batch.min(n - j0);
             let per = m.div_ceil(groups);
             // B = C^T E^T e_j for the batch's columns.
@@ -756,6 +762,9 @@ impl IbSystem {
             j0 += m;
         }
         drop((face_bufs, rhs_buf, edge_buf, out_buf, local));
+        if crate::interrupt::requested() {
+            return Err(IbError::Interrupted);
+        }
         let assemble_s = t0.elapsed().as_secs_f64();
         let key = IbKey::new(grid, body, kernel, op.fingerprint());
         let mut sys = Self::factorise(interp, s_buf, n, key, params.par)?;

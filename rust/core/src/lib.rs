@@ -16,6 +16,7 @@ pub mod fluid;
 pub mod forces;
 pub mod grid;
 pub mod ib;
+pub mod interrupt;
 pub mod operators;
 pub mod packed;
 pub mod params;

@@ -24,6 +24,8 @@ use std::sync::{Arc, Mutex, OnceLock};
 
 use spanbo_core::case::{CaseError, Checkpoint, Factor, PlateCase, PlateRun};
 use spanbo_core::forces::PowerFactor;
+use spanbo_core::ib::IbError;
+use spanbo_core::interrupt;
 use spanbo_core::params::Resolution;
 use spanbo_core::simulation::FluidState;
 
@@ -34,8 +36,16 @@ create_exception!(
     "The flow solver stopped: non-finite fields, CFL exceeded, or a failed factorisation."
 );
 
+create_exception!(
+    _solver,
+    Interrupted,
+    PyRuntimeError,
+    "The call returned early because `request_stop()` was called (SIGTERM or Ctrl-C)."
+);
+
 fn to_py(e: CaseError) -> PyErr {
     match e {
+        CaseError::Ib(IbError::Interrupted) => Interrupted::new_err(e.to_string()),
         CaseError::BadCase { .. } | CaseError::Checkpoint(_) => {
             PyValueError::new_err(e.to_string())
         }
@@ -515,11 +525,29 @@ fn machine_probe<'py>(
     Ok(d)
 }
 
+/// Asks the simulation running in this process to stop at its next check (between
+/// the force-system build's batches, between time steps): its `PlateSimulation(...)`
+/// raises `Interrupted`, its `advance` returns after the last whole step. Safe to call
+/// from any thread while another is inside the solver; for SIGTERM and Ctrl-C.
+#[pyfunction]
+fn request_stop() {
+    interrupt::request();
+}
+
+/// Withdraws a stop request, so the next call runs to its end.
+#[pyfunction]
+fn clear_stop() {
+    interrupt::clear();
+}
+
 #[pymodule]
 fn _solver(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(machine_probe, m)?)?;
+    m.add_function(wrap_pyfunction!(request_stop, m)?)?;
+    m.add_function(wrap_pyfunction!(clear_stop, m)?)?;
     m.add("__version__", spanbo_core::VERSION)?;
     m.add("SolverError", m.py().get_type::<SolverError>())?;
+    m.add("Interrupted", m.py().get_type::<Interrupted>())?;
     m.add_class::<PlateSimulation>()?;
     m.add_class::<FactorBuffer>()?;
     m.add_class::<FactorData>()?;
