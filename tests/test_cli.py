@@ -85,6 +85,11 @@ def test_optimize_writes_history_config_and_figures(tmp_path):
         "surrogate_it15",
     ):
         assert (out / "figures" / f"{f}.png").stat().st_size > 10_000
+    assert not (out / "figures" / "info_maps.png").exists()  # the plate's only
+    # the figures are announced, not drawn in silence (the last line: how long they took)
+    err = p.stderr.splitlines()
+    assert any(ln.startswith("drawing figures in ") for ln in err)
+    assert err[-1].startswith("8 figures drawn in ")
     meta = json.loads((out / "run.json").read_text())
     assert meta["sessions"][0]["versions"]["numpy"]
     r = spanbo("report", out, "--json", check=True)
@@ -243,3 +248,62 @@ def test_resume_after_sigkill_equals_an_uninterrupted_run(tmp_path):
         got = _rows(out)
         assert got == expected, f"trial {trial}: killed after {partial} rows"
         print(f"trial {trial}: killed after {partial} of {len(expected)} rows")
+
+
+# the cosine problem as a command that takes a random time, so that with two workers
+# the evaluations finish in a different order in every run
+JITTERED = (
+    f'{sys.executable} -c "import random, time, math; x1 = {{x1}}; x2 = {{x2}}; '
+    "time.sleep(random.uniform(0.0, 0.25)); "
+    'print(0.1 * (math.cos(5 * math.pi * x1) + math.cos(5 * math.pi * x2)) - x1 * x1 - x2 * x2)"'
+)
+
+
+def test_resume_after_sigkill_with_two_workers_equals_an_uninterrupted_run(tmp_path):
+    """With results told in the order of the proposals (executor.order, the default),
+    the equality holds for several workers too: which evaluation finishes first, and
+    where the driver was killed, do not show in the history."""
+    import tomli_w
+
+    doc = {
+        "seed": 5,
+        "objective": {"kind": "command", "command": JITTERED},
+        "variables": {"x1": [-1.0, 1.0], "x2": [-1.0, 1.0]},
+        "design": {"initial": 6},
+        "optimizer": {"iterations": 5},
+        "executor": {"workers": 2},
+        "plots": {"enabled": False},
+    }
+    cfg = _write(tmp_path, "c.toml", tomli_w.dumps(doc))
+    keep = lambda rows: [{k: v for k, v in r.items() if k != "info"} for r in rows]  # noqa: E731
+    ref = tmp_path / "ref"
+    spanbo("optimize", cfg, "--out", ref, "--quiet", check=True)
+    expected = keep(_rows(ref))
+    assert [r["id"] for r in expected] == [str(i) for i in range(11)]
+    rng = np.random.default_rng(3)
+    for trial in range(2):
+        out = tmp_path / f"killed{trial}"
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "spanbo.cli",
+                "optimize",
+                str(cfg),
+                "--out",
+                str(out),
+                "--quiet",
+            ],
+            env=ENV,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
+        deadline = time.time() + 60
+        while not (out / "history.csv").exists() and time.time() < deadline:
+            time.sleep(0.02)
+        time.sleep(float(rng.uniform(0.3, 2.0)))
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+        partial = len(_rows(out)) if (out / "history.csv").exists() else 0
+        spanbo("optimize", cfg, "--out", out, "--quiet", check=True)
+        assert keep(_rows(out)) == expected, f"trial {trial}: killed after {partial} rows"

@@ -336,3 +336,49 @@ def test_a_dask_local_cluster_serves_http_only_when_asked(tmp_path, dashboard):
     assert http == [], (ports, http)
     res = Campaign(cfg, tmp_path / "run", progress=False).run(ex)  # and the cluster works
     assert res.evaluations == 3 and res.failed == 0
+
+
+# the cosine problem, slow on one half of the box: which of two evaluations in flight
+# finishes first depends on where they are, and swapping the halves swaps it
+HALVES = (
+    f'{sys.executable} -c "import time, math; x1 = {{x1}}; x2 = {{x2}}; '
+    "time.sleep(SLOW if x1 > 0 else FAST); "
+    'print(0.1 * (math.cos(5 * math.pi * x1) + math.cos(5 * math.pi * x2)) - x1 * x1 - x2 * x2)"'
+)
+
+
+def _halves(tmp_path, name, slow, fast, order):
+    cfg = from_dict(
+        {
+            "seed": 2,
+            "objective": {
+                "kind": "command",
+                "command": HALVES.replace("SLOW", str(slow)).replace("FAST", str(fast)),
+            },
+            "variables": {"x1": [-1.0, 1.0], "x2": [-1.0, 1.0]},
+            "design": {"initial": 5},
+            "optimizer": {"iterations": 4},
+            "executor": {"workers": 2, "order": order},
+            "plots": {"enabled": False},
+        }
+    )
+    camp = Campaign(cfg, tmp_path / name, progress=False)
+    camp.run(make_executor(cfg))
+    keep = ("id", "x1", "x2", "objective", "member")
+    arrival = [int(r["id"]) for r in camp.rows]
+    return [{k: r[k] for k in keep} for r in camp.rows], arrival
+
+
+def test_in_proposal_order_the_history_does_not_depend_on_which_evaluation_finishes_first(
+    tmp_path,
+):
+    a, _ = _halves(tmp_path, "a", 0.5, 0.02, "proposal")
+    b, _ = _halves(tmp_path, "b", 0.02, 0.5, "proposal")
+    assert [r["id"] for r in a] == [str(i) for i in range(9)]
+    assert a == b
+    # the same two runs told in the order of arrival: the evaluations did finish in
+    # different orders, and the hedged proposals differ
+    ra, order_a = _halves(tmp_path, "ra", 0.5, 0.02, "arrival")
+    rb, order_b = _halves(tmp_path, "rb", 0.02, 0.5, "arrival")
+    assert order_a != order_b
+    assert sorted(ra, key=lambda r: int(r["id"])) != sorted(rb, key=lambda r: int(r["id"]))

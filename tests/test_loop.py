@@ -143,3 +143,53 @@ def test_cosine_distribution_over_seeds(margin):
         best.append(Campaign(cfg, progress=False).run().best_value)
     assert min(best) >= 0.19
     assert np.median(best) >= 0.1995
+
+
+class _Shuffled:
+    """An executor of ``capacity`` evaluations in flight that hands results back in a
+    random order (seeded): what several workers do when evaluations take varying
+    times."""
+
+    def __init__(self, capacity: int, seed: int):
+        self.capacity = capacity
+        self.rng = np.random.default_rng(seed)
+        self.jobs = {}
+
+    def submit(self, objective, x, progress=None):
+        from spanbo.campaign import evaluate
+
+        handle = object()
+        self.jobs[handle] = evaluate(objective, x)
+        return handle
+
+    def wait_any(self, handles):
+        h = handles[int(self.rng.integers(len(handles)))]
+        return [(h, self.jobs.pop(h))]
+
+    def shutdown(self):
+        pass
+
+
+def _shuffled_history(order: str, workers: int, seed: int):
+    cfg = from_dict(
+        {
+            "seed": 3,
+            "design": {"initial": 6},
+            "optimizer": {"iterations": 5},
+            "executor": {"workers": workers, "order": order},
+        }
+    )
+    camp = Campaign(cfg, progress=False)
+    camp.run(_Shuffled(workers, seed))
+    keep = ("id", "x1", "x2", "objective", "member")
+    return [tuple(r[k] for k in keep) for r in camp.rows]
+
+
+@pytest.mark.parametrize("workers", [2, 3])
+def test_results_told_in_proposal_order_give_one_history_for_every_arrival_order(workers):
+    runs = [_shuffled_history("proposal", workers, seed) for seed in range(4)]
+    assert all(r == runs[0] for r in runs)
+    assert [int(r[0]) for r in runs[0]] == list(range(11))
+    # told as they arrive, the same arrival orders give different histories
+    told = [_shuffled_history("arrival", workers, seed) for seed in range(4)]
+    assert len({tuple(sorted(r)) for r in told}) > 1

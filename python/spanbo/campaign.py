@@ -7,6 +7,7 @@ The run directory holds
   history.csv   one row per finished evaluation (append + fsync)
   result.json   the final summary
   figures/      PNG figures
+  progress/     one file per evaluation in flight (progress.py)
   .lock         held by the driver while it runs (runlock.py): one driver per directory
 Running again on the same directory resumes: finished evaluations are never repeated,
 evaluations that were in flight are run again, the hedge and the random streams go on.
@@ -34,6 +35,8 @@ from .durable import is_temporary, write_atomic
 from .history import History, HistoryDamaged, as_float, check_rows, columns, read_rows
 from .loop import STATE_VERSION, Optimizer, Proposal
 from .objectives import ANALYTIC, Command, Evaluation, Objective
+from .progress import DIR_NAME as PROGRESS_DIR
+from .progress import clear as clear_progress
 from .runlock import LOCK_NAME, Locked, RunLock
 
 
@@ -65,14 +68,24 @@ def make_objective(cfg: Config, out: Path | None = None) -> Objective:
     raise ConfigError(f"objective.kind: unknown objective {o.kind!r}")
 
 
-def evaluate(objective: Objective, x: dict[str, float]) -> Evaluation:
-    """Run one evaluation; any exception becomes a failed evaluation with its reason."""
+def evaluate(objective: Objective, x: dict[str, float], progress: str | None = None) -> Evaluation:
+    """Run one evaluation; any exception becomes a failed evaluation with its reason.
+    ``progress``: the path of its progress file (progress.py), kept while it runs."""
+    from .progress import ProgressFile
+
     t0 = time.time()
+    pf = ProgressFile(progress) if progress else None
     try:
-        ev = objective(x)
+        if pf is not None and objective.reports_progress:
+            ev = objective(x, progress=pf)
+        else:
+            ev = objective(x)
     except Exception as e:  # noqa: BLE001 - a failed evaluation must not stop the campaign
         tb = traceback.format_exc(limit=3).strip().splitlines()
         ev = Evaluation.failed(f"{type(e).__name__}: {e}", traceback=" | ".join(tb[-3:]))
+    finally:
+        if pf is not None:
+            pf.close()
     ev.info.setdefault("wall_s", time.time() - t0)
     return ev
 
@@ -131,6 +144,7 @@ class RunDir:
         self.history = path / "history.csv"
         self.result = path / "result.json"
         self.figures = path / "figures"
+        self.progress = path / PROGRESS_DIR
         self.lock = RunLock(path)
 
     def prepare(self, cfg: Config) -> dict | None:
@@ -149,6 +163,7 @@ class RunDir:
             "checkpoints",
             "figures",
             "dask-logs",
+            PROGRESS_DIR,
             LOCK_NAME,
         }
         if (
@@ -167,6 +182,7 @@ class RunDir:
         for f in p.iterdir():
             if is_temporary(f.name):  # the holder of the lock is the only writer
                 f.unlink(missing_ok=True)
+        clear_progress(self.progress)  # of evaluations that died with an earlier driver
         if not self.state.exists():
             return None
         old = read_json(self.run, dict)
@@ -345,12 +361,29 @@ class Campaign:
         self.objective = make_objective(cfg, self.out.path if self.out else None)
         self.rows: list[dict] = []
         self._started: dict[int, str] = {}
+        # finished evaluations not yet told (order = "proposal": an earlier one still
+        # runs), kept in state.json so that a resumed run does not evaluate them again
+        self._arrived: dict[int, Evaluation] = {}
         self._opened = False
+        self._board = None
+        self._progress_dir: Path | None = self.out.progress.resolve() if self.out else None
 
     # -- persistence ---------------------------------------------------------------
     def _save(self) -> None:
         if self.out:
-            _write_atomic(self.out.state, json.dumps(self.opt.state()))
+            arrived = [
+                {
+                    "id": i,
+                    "value": ev.value,
+                    "status": ev.status,
+                    "error": ev.error,
+                    "info": ev.info,
+                    "started": self._started.get(i, ""),
+                }
+                for i, ev in sorted(self._arrived.items())
+            ]
+            state = {**self.opt.state(), "arrived": arrived}
+            _write_atomic(self.out.state, json.dumps(state, default=float))
 
     def _resume(self, state: dict) -> None:
         self.history.repair()
@@ -365,6 +398,14 @@ class Campaign:
             if r is not None:  # finished and recorded, but the tell was not saved
                 ev = Evaluation(as_float(r["objective"]), r["status"], r["error"])
                 self.opt.tell(pid, ev)
+        try:
+            for a in state.get("arrived", []):
+                if int(a["id"]) in self.opt.pending:
+                    ev = Evaluation(a["value"], a["status"], a["error"], dict(a["info"]))
+                    self._arrived[int(a["id"])] = ev
+                    self._started[int(a["id"])] = a["started"] or _now()
+        except (KeyError, TypeError, ValueError) as e:
+            raise ConfigError(f"{self.out.state}: damaged (arrived: {e})") from None
         self.rows = rows
         self._save()
 
@@ -430,6 +471,7 @@ class Campaign:
         return row
 
     def _finish_one(self, p: Proposal, ev: Evaluation, bar) -> None:
+        self._arrived.pop(p.id, None)
         started = self._started.pop(p.id, _now())
         self.opt.tell(p.id, ev)  # sets p.gains for hedged proposals
         row = self._row(p, ev, started)
@@ -480,8 +522,11 @@ class Campaign:
 
     def _run(self, executor, t0: float) -> Result:
         bar = None
+        tmp_progress = None
         if self.progress:
             from tqdm import tqdm
+
+            from .progress import Board
 
             bar = tqdm(
                 total=max(self.total(), self.opt.n_evaluated),
@@ -492,30 +537,77 @@ class Campaign:
                 leave=False,
                 disable=None,  # no bar when stderr is not a terminal
             )
-        in_flight: dict = {}
-        # proposals that were in flight when a previous run stopped are run again
-        resubmit = sorted(self.opt.pending.values(), key=lambda p: p.id)
+            if self._progress_dir is None:  # no run directory: the files live meanwhile
+                import tempfile
+
+                tmp_progress = tempfile.TemporaryDirectory(prefix="spanbo-progress-")
+                self._progress_dir = Path(tmp_progress.name)
+            self._board = Board(self._progress_dir, file=sys.stderr).start()
+        if self._progress_dir is not None:
+            self._progress_dir.mkdir(parents=True, exist_ok=True)
+        ordered = self.cfg.executor.order == "proposal"
+        # in proposal order a free worker may start an initial-design point before it
+        # is due (no result changes it), unless a target could stop the design early:
+        # then whether it had started would depend on the timing
+        early = not ordered or (self.cfg.optimizer.target == float("inf"))
+        cap = executor.capacity
+        in_flight: dict = {}  # executor handle -> proposal
+        # asked, waiting for a worker: first the proposals that were in flight when a
+        # previous driver stopped (run again), then those the schedule asks ahead
+        queue = sorted(
+            (p for p in self.opt.pending.values() if p.id not in self._arrived),
+            key=lambda p: p.id,
+        )
+
+        def ask() -> Proposal:
+            p = self.opt.ask()
+            self._save()
+            return p
+
+        def fill() -> None:
+            while queue and len(in_flight) < cap:
+                p = queue.pop(0)
+                in_flight[self._submit(executor, p)] = p
+            # a free worker takes the next point: in "arrival" order any, in "proposal"
+            # order only an initial-design point (it does not depend on any result)
+            while (
+                early
+                and len(in_flight) < cap
+                and (not ordered or self.opt.initial_remaining > 0)
+                and self._stop_asking(t0) is None
+            ):
+                p = ask()
+                in_flight[self._submit(executor, p)] = p
+
+        def schedule() -> None:
+            # "proposal" order: proposal j is asked right after the result of j - W
+            # is told (W = workers), so every proposal sees the same results and the
+            # same pending points however long the evaluations take
+            while ordered and len(self.opt.pending) < cap and self._stop_asking(t0) is None:
+                queue.append(ask())
+
         try:
+            schedule()
+            self._tell_ready(ordered, schedule, bar)
             while True:
-                while resubmit and len(in_flight) < executor.capacity:
-                    p = resubmit.pop(0)
-                    in_flight[self._submit(executor, p)] = p
-                while (
-                    not resubmit
-                    and len(in_flight) < executor.capacity
-                    and self._stop_asking(t0) is None
-                ):
-                    p = self.opt.ask()
-                    self._save()
-                    in_flight[self._submit(executor, p)] = p
+                schedule()
+                fill()
                 if not in_flight:
                     break
                 for handle, ev in executor.wait_any(list(in_flight)):
-                    self._finish_one(in_flight.pop(handle), ev, bar)
+                    p = in_flight.pop(handle)
+                    self._arrive(p, ev)
+                self._tell_ready(ordered, schedule, bar)
         finally:
+            if self._board is not None:
+                self._board.stop()
+                self._board = None
             if bar is not None:
                 bar.close()
             executor.shutdown()
+            if tmp_progress is not None:
+                tmp_progress.cleanup()
+                self._progress_dir = None
         if self.opt.initial_remaining == 0 and not len(self.opt.data()[1]):
             obs = self.opt.s.observations
             first = next((r["error"] for r in self.rows if r.get("error")), "")
@@ -527,9 +619,44 @@ class Campaign:
             )
         return self._result(time.time() - t0)
 
+    def _arrive(self, p: Proposal, ev: Evaluation) -> None:
+        """An evaluation came back: off the progress display, its file gone (its worker
+        removes it, unless the worker died)."""
+        if self._board is not None:
+            self._board.remove(p.id)
+        if self._progress_dir is not None:
+            from .progress import path_of
+
+            path_of(self._progress_dir, p.id).unlink(missing_ok=True)
+        self._arrived[p.id] = ev
+
+    def _tell_ready(self, ordered: bool, schedule, bar) -> None:
+        """Tell the optimiser what has come back: in "arrival" order all of it; in
+        "proposal" order each result once every earlier proposal's is told, the
+        proposals due after each tell asked before the next (see ``schedule``)."""
+        if not ordered:
+            for i in list(self._arrived):
+                self._finish_one(self.opt.pending[i], self._arrived[i], bar)
+            return
+        while self.opt.pending and min(self.opt.pending) in self._arrived:
+            i = min(self.opt.pending)
+            self._finish_one(self.opt.pending[i], self._arrived[i], bar)
+            schedule()
+        if self._arrived:
+            self._save()  # results waiting for an earlier one survive a crash
+
     def _submit(self, executor, p: Proposal):
-        self._started[p.id] = _now()
-        return executor.submit(self.objective, dict(zip(self.cfg.names, p.x, strict=True)))
+        self._started.setdefault(p.id, _now())
+        x = dict(zip(self.cfg.names, p.x, strict=True))
+        path = None
+        if self._progress_dir is not None:
+            from .progress import path_of
+
+            path = str(path_of(self._progress_dir, p.id))
+        if self._board is not None:
+            pt = " ".join(f"{k}={v:.4g}" for k, v in x.items())
+            self._board.add(p.id, f"#{p.id} {pt}")
+        return executor.submit(self.objective, x, path)
 
     def _result(self, wall: float) -> Result:
         names = self.cfg.names
@@ -556,7 +683,16 @@ class Campaign:
             if self.cfg.plots.enabled:
                 from .plots import plot_run
 
-                plot_run(self.out.path)
+                if self.progress:
+                    print(f"drawing figures in {self.out.figures} ...", file=sys.stderr, flush=True)
+                t0 = time.time()
+                paths = plot_run(self.out.path)
+                if self.progress:
+                    print(
+                        f"{len(paths)} figures drawn in {time.time() - t0:.1f} s",
+                        file=sys.stderr,
+                        flush=True,
+                    )
         return res
 
 

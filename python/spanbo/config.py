@@ -158,6 +158,10 @@ class ExecutorConfig:
     address: str = ""  # dask scheduler address; empty = start a cluster
     dashboard: str = ""  # a LocalCluster's dashboard address; empty = no HTTP server
     retries: int = 1  # re-runs of an evaluation whose worker died
+    # "proposal": results are told to the optimiser in the order the points were
+    # proposed, so the history does not depend on which evaluation finishes first;
+    # "arrival": as they come back (no worker waits for an earlier evaluation)
+    order: str = "proposal"
     jobqueue: str = ""  # "slurm" or "pbs": start a dask-jobqueue cluster
     queue: str = ""
     walltime: str = ""
@@ -185,6 +189,9 @@ class ExecutorConfig:
         _check(1 <= self.workers <= MAX_WORKERS, f"{p}.workers", f"must be in [1, {MAX_WORKERS}]")
         _check(0 <= self.threads <= MAX_THREADS, f"{p}.threads", f"must be in [0, {MAX_THREADS}]")
         _check(0 <= self.retries <= 100, f"{p}.retries", "must be in [0, 100]")
+        _check(
+            self.order in ("proposal", "arrival"), f"{p}.order", "must be 'proposal' or 'arrival'"
+        )
 
 
 @dataclass(frozen=True)

@@ -113,7 +113,6 @@ def check_available(cfg_executor) -> None:
         _check_reachable(e.address)
 
 
-
 def job_name(out: str | Path | None) -> str:
     """The batch-system name of a campaign's jobs: one per run directory."""
     if out is None:
@@ -188,9 +187,9 @@ def test_job_script(script: str) -> str | None:
     return lines[0] if lines else f"sbatch --test-only exited with {p.returncode}"
 
 
-def _run_in_job(objective, x: dict, threads: int) -> Evaluation:
+def _run_in_job(objective, x: dict, threads: int, progress: str | None = None) -> Evaluation:
     """An evaluation on a Dask worker; a batch job's id goes into its info."""
-    ev = _run(objective, x, threads)
+    ev = _run(objective, x, threads, progress)
     job = os.environ.get("SLURM_JOB_ID") or os.environ.get("PBS_JOBID")
     if job:
         ev.info.setdefault("job", job)
@@ -273,8 +272,8 @@ class DaskExecutor:
             self.client = Client(self.cluster)
         self.client.register_worker_callbacks(functools.partial(_limit_threads, self.threads))
 
-    def submit(self, objective, x):
-        return self.client.submit(_run_in_job, objective, x, self.threads, pure=False)
+    def submit(self, objective, x, progress=None):
+        return self.client.submit(_run_in_job, objective, x, self.threads, progress, pure=False)
 
     def _keep_jobs(self) -> None:
         """Submit again the jobs that ended: dask-jobqueue forgets a job whose worker

@@ -1,7 +1,8 @@
 """Executors: where evaluations run. Each has ``capacity`` (evaluations in flight),
-``submit(objective, x) -> handle``, ``wait_any(handles) -> [(handle, Evaluation)]`` and
-``shutdown()``. A worker that dies or an evaluation that raises becomes a failed
-:class:`Evaluation` with its reason; the campaign goes on."""
+``submit(objective, x, progress=None) -> handle`` (``progress``: the path of the
+evaluation's progress file, see progress.py), ``wait_any(handles) -> [(handle,
+Evaluation)]`` and ``shutdown()``. A worker that dies or an evaluation that raises
+becomes a failed :class:`Evaluation` with its reason; the campaign goes on."""
 
 from __future__ import annotations
 
@@ -50,12 +51,12 @@ def _init_worker(threads: int, driver_pid: int) -> None:
         os._exit(143)
 
 
-def _run(objective: Objective, x: dict, threads: int) -> Evaluation:
+def _run(objective: Objective, x: dict, threads: int, progress: str | None = None) -> Evaluation:
     from .campaign import evaluate
 
     objective.set_threads(threads)
     try:
-        return evaluate(objective, x)
+        return evaluate(objective, x, progress)
     except SystemExit:
         # stopped by SIGTERM after the evaluation cleaned up: leave the pool rather
         # than return to it (its driver is stopping or gone)
@@ -70,21 +71,21 @@ class InlineExecutor:
     def __init__(self, threads: int = 0):
         self.threads = threads
         self._next = 0
-        self._jobs: dict[int, tuple[Objective, dict]] = {}
+        self._jobs: dict[int, tuple[Objective, dict, str | None]] = {}
 
-    def submit(self, objective: Objective, x: dict) -> int:
+    def submit(self, objective: Objective, x: dict, progress: str | None = None) -> int:
         self._next += 1
-        self._jobs[self._next] = (objective, x)
+        self._jobs[self._next] = (objective, x, progress)
         return self._next
 
     def wait_any(self, handles):
         h = handles[0]
-        objective, x = self._jobs.pop(h)
+        objective, x, progress = self._jobs.pop(h)
         if self.threads:
             objective.set_threads(self.threads)
         from .campaign import evaluate
 
-        return [(h, evaluate(objective, x))]
+        return [(h, evaluate(objective, x, progress))]
 
     def shutdown(self) -> None:
         self._jobs.clear()
@@ -114,10 +115,10 @@ class ProcessExecutor:
             initargs=(self.threads, os.getpid()),
         )
 
-    def submit(self, objective, x):
-        fut = self._pool.submit(_run, objective, x, self.threads)
+    def submit(self, objective, x, progress=None):
+        fut = self._pool.submit(_run, objective, x, self.threads, progress)
         handle = object()
-        self._jobs[handle] = [fut, objective, x, 0]
+        self._jobs[handle] = [fut, objective, x, 0, progress]
         return handle
 
     def wait_any(self, handles):
@@ -148,7 +149,7 @@ class ProcessExecutor:
                     continue
                 if job[3] < self.retries:
                     job[3] += 1
-                    job[0] = self._pool.submit(_run, job[1], job[2], self.threads)
+                    job[0] = self._pool.submit(_run, job[1], job[2], self.threads, job[4])
                 else:
                     out.append((h, Evaluation.failed("worker process died")))
                     del self._jobs[h]

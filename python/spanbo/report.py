@@ -1,7 +1,10 @@
-"""`spanbo report`: the run's best point, the surrogate's optimum and all evaluations."""
+"""`spanbo report`: the run's best point, the surrogate's optimum, the evaluations in
+flight (the same progress line as the driver's, from the run directory's progress
+files) and all evaluations."""
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -9,6 +12,9 @@ import numpy as np
 from .campaign import load_run, summary_array
 from .gp import GaussianProcess, GPSettings
 from .optim import MaximiserSettings, maximise_mean
+from .progress import DIR_NAME as PROGRESS_DIR
+from .progress import meter, path_of
+from .progress import read as read_progress
 
 
 def fit_history_gp(cfg, x, y, n_obs: int | None = None) -> GaussianProcess:
@@ -95,13 +101,31 @@ def report_run(path: Path) -> tuple[str, dict]:
             f"{min(workers, left)} at a time (mean evaluation {_hours(mean)})"
         )
     pending = _state.get("pending", [])
+    arrived = {int(a["id"]): a for a in _state.get("arrived", []) if isinstance(a, dict)}
     summary["in_flight"] = [
         dict(id=p["id"], x=dict(zip(names, p["x"], strict=True))) for p in pending
     ]
     progress = _progress_of(cfg, path, pending)
-    for p, prog in zip(pending, progress, strict=True):
+    now = time.time()
+    first = min((int(p["id"]) for p in pending), default=None)
+    for p, prog, item in zip(pending, progress, summary["in_flight"], strict=True):
         px = ", ".join(f"{n} = {v:.4g}" for n, v in zip(names, p["x"], strict=True))
         line = f"in flight: evaluation {p['id']} ({p['phase']}) at {px}"
+        done = arrived.get(int(p["id"]))
+        live = read_progress(path_of(Path(path) / PROGRESS_DIR, p["id"]))
+        if done is not None:
+            value = "failed" if done["status"] != "ok" else f"{done['value']:.6g}"
+            lines.append(
+                f"{line}: finished ({value}), recorded once evaluation {first} is "
+                "(results are recorded in the order of the proposals)"
+            )
+            item["finished"] = True
+            continue
+        if live is not None:
+            item["progress"] = {k: live.get(k) for k in ("step", "total", "time", "rate")}
+            since = float(live.get("started", now))
+            lines.append(f"{line}\n  " + meter(f"#{p['id']}", live, since, now, ncols=100))
+            continue
         if prog is not None:
             line += (
                 f": step {prog['step']}"

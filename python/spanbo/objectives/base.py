@@ -32,6 +32,9 @@ class Objective:
     default_bounds: tuple[tuple[float, float], ...] = ()
     optimum: float | None = None  # known global maximum, where there is one
     deterministic: bool = True
+    # ``__call__(x, progress=callback)`` calls ``callback(done, total, info)`` as it
+    # goes (progress.ProgressFile); objectives without steps to count leave it False
+    reports_progress: bool = False
 
     def __call__(self, x: dict[str, float]) -> Evaluation:  # pragma: no cover - interface
         raise NotImplementedError

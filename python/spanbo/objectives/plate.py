@@ -10,6 +10,12 @@ class Plate(Objective):
     names = ("A", "k")
     default_bounds = ((0.0, 1.0), (0.0, 1.0))
     optimum = None
+    reports_progress = True
+    # the study's largest power factor and where it found it (at aoa = 25 deg, Re = 300,
+    # on its own grid; docs/METHOD.md), drawn in the figures of such campaigns
+    reference = {"value": 1.65, "x": {"A": 1.00, "k": 0.49}, "aoa": 25.0, "re": 300.0}
+    label = "PF"
+    info_maps = (("cl", "$C_L$"), ("cd", "$C_D$"), ("power", "power term"))
 
     def __init__(
         self,
@@ -88,7 +94,8 @@ class Plate(Objective):
         path = f"{self.checkpoint_dir}/{digest[:20]}.npz"
         return RunCheckpoint(path, self.checkpoint_every_s)
 
-    def __call__(self, x) -> Evaluation:
+    def __call__(self, x, progress=None) -> Evaluation:
+        """One run at ``x``; ``progress(done, total, info)`` after every chunk of steps."""
         from .._solver import SolverError
         from ..solver import CheckpointError, run_plate, sigterm_as_exit
 
@@ -97,10 +104,10 @@ class Plate(Objective):
         try:
             with sigterm_as_exit():
                 try:
-                    res, _ = run_plate(spec, self.cache_dir, checkpoint=cp)
+                    res, _ = run_plate(spec, self.cache_dir, progress, checkpoint=cp)
                 except CheckpointError:
                     cp.remove()  # damaged, or of an older solver: start over
-                    res, _ = run_plate(spec, self.cache_dir, checkpoint=cp)
+                    res, _ = run_plate(spec, self.cache_dir, progress, checkpoint=cp)
         except (SolverError, ValueError) as e:
             if cp is not None:
                 cp.remove()
