@@ -10,6 +10,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib import patheffects  # noqa: E402
 
 from .campaign import load_run  # noqa: E402
 from .report import fit_history_gp  # noqa: E402
@@ -23,6 +24,71 @@ def _axes_order(cfg) -> tuple[int, int]:
     if cfg.objective.kind == "plate":
         return cfg.names.index("k"), cfg.names.index("A")
     return 0, 1
+
+
+def objective_label(cfg) -> str:
+    """What the objective is called on axes and colour bars: PF for the plate, the
+    program's name for a command, "objective" for the analytic problems."""
+    o = cfg.objective
+    if o.kind == "plate":
+        from .objectives.plate import Plate
+
+        return Plate.label
+    if o.kind == "command":
+        import shlex
+
+        try:
+            words = shlex.split(o.command)
+        except ValueError:
+            words = o.command.split()
+        name = Path(words[0]).name if words else "objective"
+        return name if o.key == "objective" else f"{name}: {o.key}"
+    return "objective"
+
+
+def reference(cfg) -> dict | None:
+    """The study's published optimum where the run is the study's case (the plate at
+    its angle of attack and Reynolds number, over A and k), else None."""
+    o = cfg.objective
+    if o.kind != "plate" or set(cfg.names) != {"A", "k"}:
+        return None
+    from .objectives.plate import Plate
+
+    ref = Plate.reference
+    return ref if (o.aoa, o.re) == (ref["aoa"], ref["re"]) else None
+
+
+def _reference_text(ref: dict) -> str:
+    where = ", ".join(f"{n} = {v:.2f}" for n, v in ref["x"].items())
+    return f"the study: PF {ref['value']:.2f} at {where}"
+
+
+def _label_points(ax, pts, labels, min_sep: float = 0.045, **kw) -> int:
+    """Annotate points with small labels, leaving out any point closer than
+    ``min_sep`` (a fraction of the axes) to one already labelled, so that a cluster
+    (the iterations refining the optimum) shows one label, not a smear. Labels go in
+    the given order; returns how many were left out."""
+    xl, yl = ax.get_xlim(), ax.get_ylim()
+    span = np.array([xl[1] - xl[0], yl[1] - yl[0]], dtype=float)
+    span[span == 0] = 1.0
+    placed: list[np.ndarray] = []
+    skipped = 0
+    for (a, b), text in zip(pts, labels, strict=True):
+        u = (np.array([a, b]) - np.array([xl[0], yl[0]])) / span
+        if any(np.max(np.abs(u - q)) < min_sep for q in placed):
+            skipped += 1
+            continue
+        placed.append(u)
+        ax.annotate(
+            text,
+            (a, b),
+            textcoords="offset points",
+            xytext=(3, 3),
+            fontsize=7,
+            path_effects=[patheffects.withStroke(linewidth=2, foreground="w")],
+            **kw,
+        )
+    return skipped
 
 
 def _rows_arrays(cfg, rows):
@@ -42,13 +108,17 @@ def initial_design(cfg, rows, out: Path) -> Path:
     sc = ax.scatter(
         x[init, ia], x[init, ib], c=val[init], cmap="viridis", s=45, edgecolors="k", linewidths=0.5
     )
-    for n, (a, b) in enumerate(zip(x[init, ia], x[init, ib], strict=True), start=1):
-        ax.annotate(str(n), (a, b), textcoords="offset points", xytext=(4, 4), fontsize=7)
     b = cfg.bounds
     ax.set_xlim(b[ia]), ax.set_ylim(b[ib])
+    ids = [r["id"] for r, i in zip(rows, init, strict=True) if i]
+    _label_points(ax, zip(x[init, ia], x[init, ib], strict=True), ids)
     ax.set_xlabel(cfg.names[ia]), ax.set_ylabel(cfg.names[ib])
-    ax.set_title(f"Initial design: {int(init.sum())}-point optimal Latin hypercube")
-    fig.colorbar(sc, ax=ax, label="objective")
+    ax.set_title(
+        f"Initial design: {int(init.sum())}-point optimal Latin hypercube\n"
+        "(numbers: evaluation ids)",
+        fontsize=10,
+    )
+    fig.colorbar(sc, ax=ax, label=objective_label(cfg))
     p = out / "initial_design.png"
     fig.tight_layout(), fig.savefig(p, dpi=DPI), plt.close(fig)
     return p
@@ -56,7 +126,8 @@ def initial_design(cfg, rows, out: Path) -> Path:
 
 def history(cfg, rows, out: Path) -> Path:
     _, val, phase, _ = _rows_arrays(cfg, rows)
-    n = np.arange(1, len(rows) + 1)
+    n = np.arange(len(rows))  # the ids, when results were told in proposal order
+    by_id = [int(r["id"]) for r in rows] == n.tolist()
     ok = np.isfinite(val)
     best = np.fmax.accumulate(np.where(ok, val, -np.inf))
     fig, ax = plt.subplots(figsize=(6.5, 4))
@@ -67,9 +138,9 @@ def history(cfg, rows, out: Path) -> Path:
         lo = np.nanmin(val) if ok.any() else 0.0
         ax.plot(n[~ok], np.full((~ok).sum(), lo), "x", color="k", label="failed")
     n0 = int((phase == "initial").sum())
-    ax.axvline(n0 + 0.5, color="C0", ls="--", lw=1)
+    ax.axvline(n0 - 0.5, color="C0", ls="--", lw=1)
     # phase labels just above the frame, where no point can hide under them
-    for x, label, ha in ((n0 + 0.7, "hedged BO", "left"), (n0 + 0.3, "initial design", "right")):
+    for x, label, ha in ((n0 - 0.3, "hedged BO", "left"), (n0 - 0.7, "initial design", "right")):
         ax.text(x, 1.01, label, transform=ax.get_xaxis_transform(), color="C0", ha=ha, va="bottom")
     if cfg.objective.kind in ("cosine", "branin", "hartmann3", "hartmann6"):
         from .objectives import ANALYTIC
@@ -77,7 +148,11 @@ def history(cfg, rows, out: Path) -> Path:
         ax.axhline(
             ANALYTIC[cfg.objective.kind].optimum, color="k", lw=0.8, ls=":", label="global maximum"
         )
-    ax.set_xlabel("evaluation"), ax.set_ylabel("objective")
+    ref = reference(cfg)
+    if ref is not None:
+        ax.axhline(ref["value"], color="k", lw=0.8, ls=":", label=_reference_text(ref))
+    ax.set_xlabel("evaluation id" if by_id else "evaluation, in the order recorded")
+    ax.set_ylabel(objective_label(cfg))
     ax.set_title("Optimisation history", pad=16)
     ax.legend(loc="best", fontsize=8)
     p = out / "history.png"
@@ -104,9 +179,34 @@ def _snapshot_sizes(cfg, rows) -> list[tuple[int, int, int]]:
     return out
 
 
+def _grid(cfg):
+    """The plotting grid over the box in the figure's axis order: (aa, bb, points)."""
+    ia, ib = _axes_order(cfg)
+    b, g = cfg.bounds, cfg.plots.resolution
+    aa, bb = np.meshgrid(np.linspace(*b[ia], g), np.linspace(*b[ib], g))
+    pts = np.empty((g * g, 2))
+    pts[:, ia], pts[:, ib] = aa.ravel(), bb.ravel()
+    return aa, bb, pts
+
+
+def _argmax(cfg, gp, n: int) -> np.ndarray:
+    """The argmax of the GP mean, found as `spanbo report` finds the surrogate optimum."""
+    from .optim import MaximiserSettings, maximise_mean
+
+    o = cfg.optimizer
+    x, _, _ = maximise_mean(
+        gp,
+        np.random.default_rng([cfg.seed, 4, n]),
+        MaximiserSettings(o.raw_samples, o.starts, o.duplicate_tol),
+    )
+    return np.asarray(x, dtype=float)
+
+
 def surrogate_maps(cfg, rows, out: Path) -> list[Path]:
     """Posterior mean and standard deviation over the box (2-D problems) after the
-    initial design and after the configured iterations, points marked."""
+    initial design and after the configured iterations: the points evaluated so far
+    (hedged ones numbered by iteration, a cluster labelled once), the surrogate's
+    argmax, the next proposal, and the study's optimum where the run is the study's."""
     if len(cfg.names) != 2:
         return []
     x, val, phase, it = _rows_arrays(cfg, rows)
@@ -115,23 +215,36 @@ def surrogate_maps(cfg, rows, out: Path) -> list[Path]:
     ia, ib = _axes_order(cfg)
     b = cfg.bounds
     g = cfg.plots.resolution
-    ga, gb = np.linspace(*b[ia], g), np.linspace(*b[ib], g)
-    aa, bb = np.meshgrid(ga, gb)
-    pts = np.empty((g * g, 2))
-    pts[:, ia], pts[:, ib] = aa.ravel(), bb.ravel()
+    aa, bb, pts = _grid(cfg)
+    label = objective_label(cfg)
+    ref = reference(cfg)
     paths = []
     for s, upto, nobs in _snapshot_sizes(cfg, rows):
         if nobs < 2:
             continue
         gp = fit_history_gp(cfg, xo, yo, nobs)
         mu, sd = gp.predict(pts)
-        fig, axs = plt.subplots(1, 2, figsize=(10, 4.2))
-        for ax, field, title in ((axs[0], mu, "mean"), (axs[1], sd, "standard deviation")):
+        best = _argmax(cfg, gp, upto)
+        nxt = np.flatnonzero((phase == "bo") & (it == s + 1))
+        fig, axs = plt.subplots(1, 2, figsize=(11, 4.6))
+        panels = ((axs[0], mu, "mean"), (axs[1], sd, "standard deviation"))
+        for k_ax, (ax, field, title) in enumerate(panels):
             cs = ax.contourf(aa, bb, field.reshape(g, g), 30, cmap="viridis")
-            fig.colorbar(cs, ax=ax)
+            fig.colorbar(cs, ax=ax, label=f"{label}: GP {title}")
+            ax.set_xlim(b[ia]), ax.set_ylim(b[ib])
             used = x[:upto]
             init = phase[:upto] == "initial"
-            ax.plot(used[init, ia], used[init, ib], "o", mfc="w", mec="k", ms=5, label="initial")
+            # markers on the box's edges drawn whole, not cut by the frame
+            ax.plot(
+                used[init, ia],
+                used[init, ib],
+                "o",
+                mfc="w",
+                mec="k",
+                ms=5,
+                label="initial",
+                clip_on=False,
+            )
             if (~init).any():
                 ax.plot(
                     used[~init, ia],
@@ -140,28 +253,109 @@ def surrogate_maps(cfg, rows, out: Path) -> list[Path]:
                     mfc="C3",
                     mec="k",
                     ms=5,
-                    label="hedged BO",
+                    label="hedged BO (number: iteration)",
+                    clip_on=False,
                 )
-                for k, (a_, b_) in enumerate(
-                    zip(used[~init, ia], used[~init, ib], strict=True), start=1
-                ):
-                    ax.annotate(
-                        str(k),
-                        (a_, b_),
-                        textcoords="offset points",
-                        xytext=(4, 3),
-                        fontsize=7,
-                        color="w",
+                if k_ax == 0:
+                    order = np.flatnonzero(~init)[::-1]  # the latest first
+                    _label_points(
+                        ax,
+                        zip(used[order, ia], used[order, ib], strict=True),
+                        [str(int(it[i])) for i in order],
                     )
+            ax.plot(
+                best[ia],
+                best[ib],
+                "*",
+                mfc="gold",
+                mec="k",
+                ms=17,
+                label="surrogate argmax",
+                clip_on=False,
+                zorder=4,
+            )
+            if len(nxt):
+                q = x[nxt[0]]
+                ax.plot(
+                    q[ia],
+                    q[ib],
+                    "X",
+                    mfc="m",
+                    mec="w",
+                    ms=8,
+                    label=f"next proposal (iteration {s + 1})",
+                    clip_on=False,
+                    zorder=5,
+                )
+            if ref is not None:
+                ax.plot(
+                    ref["x"][cfg.names[ia]],
+                    ref["x"][cfg.names[ib]],
+                    "P",
+                    mfc="w",
+                    mec="k",
+                    ms=10,
+                    label=_reference_text(ref),
+                    clip_on=False,
+                    zorder=3,
+                )
             ax.set_xlabel(cfg.names[ia]), ax.set_ylabel(cfg.names[ib])
             ax.set_title(f"GP {title}")
-        axs[0].legend(loc="upper right", fontsize=7)
-        label = "after the initial design" if s == 0 else f"after iteration {s}"
-        fig.suptitle(f"Surrogate {label} ({nobs} observations)")
+        handles, names = axs[0].get_legend_handles_labels()
+        fig.legend(handles, names, loc="lower center", ncol=3, fontsize=8, frameon=False)
+        when = "after the initial design" if s == 0 else f"after iteration {s}"
+        fig.suptitle(f"Surrogate of {label} {when} ({nobs} observations)")
+        fig.tight_layout(rect=(0, 0.1, 1, 1))
         p = out / f"surrogate_it{s:02d}.png"
-        fig.tight_layout(), fig.savefig(p, dpi=DPI), plt.close(fig)
+        fig.savefig(p, dpi=DPI), plt.close(fig)
         paths.append(p)
     return paths
+
+
+def info_maps(cfg, rows, out: Path) -> Path | None:
+    """The plate's C_L, C_D and power term over the design space: GP fits (the
+    optimiser's settings) of the values in the history's ``info`` column, the
+    evaluated points marked."""
+    if cfg.objective.kind != "plate" or len(cfg.names) != 2:
+        return None
+    import json
+
+    from .objectives.plate import Plate
+
+    x, val, _, _ = _rows_arrays(cfg, rows)
+    infos = []
+    for r in rows:
+        try:
+            infos.append(json.loads(r.get("info") or "{}"))
+        except ValueError:
+            infos.append({})
+    keys = [(k, name) for k, name in Plate.info_maps if any(k in d for d in infos)]
+    if not keys:
+        return None
+    ia, ib = _axes_order(cfg)
+    b, g = cfg.bounds, cfg.plots.resolution
+    aa, bb, pts = _grid(cfg)
+    fig, axs = plt.subplots(1, len(keys), figsize=(5 * len(keys), 4.3), squeeze=False)
+    for ax, (k, name) in zip(axs[0], keys, strict=True):
+        have = np.array([isinstance(d.get(k), int | float) for d in infos])
+        xs = x[have]
+        ys = np.array([float(d[k]) for d, h in zip(infos, have, strict=True) if h])
+        if len(ys) >= 2:
+            mu, _ = fit_history_gp(cfg, xs, ys).predict(pts)
+            cs = ax.contourf(aa, bb, mu.reshape(g, g), 30, cmap="viridis")
+            fig.colorbar(cs, ax=ax, label=f"{name} (GP of {len(ys)} evaluations)")
+        ax.plot(xs[:, ia], xs[:, ib], "o", mfc="none", mec="w", ms=4)
+        if np.isfinite(val).any():
+            i = int(np.nanargmax(val))
+            ax.plot(x[i, ia], x[i, ib], "*", mfc="gold", mec="k", ms=13, label="best PF")
+            ax.legend(loc="lower left", fontsize=7)
+        ax.set_xlim(b[ia]), ax.set_ylim(b[ib])
+        ax.set_xlabel(cfg.names[ia]), ax.set_ylabel(cfg.names[ib])
+        ax.set_title(name)
+    fig.suptitle("Forces over the design space (white: evaluated points)")
+    path = out / "info_maps.png"
+    fig.tight_layout(), fig.savefig(path, dpi=DPI), plt.close(fig)
+    return path
 
 
 def contrast_grids(cfg, rows, out: Path) -> Path | None:
@@ -198,7 +392,7 @@ def contrast_grids(cfg, rows, out: Path) -> Path | None:
             fontsize=9,
         )
         ax.set_xlabel(cfg.names[ia]), ax.set_ylabel(cfg.names[ib])
-        fig.colorbar(pc, ax=ax)
+        fig.colorbar(pc, ax=ax, label=f"{objective_label(cfg)}: GP mean")
     fig.suptitle("Final surrogate on uniform grids (white dots) vs the evaluated points (red)")
     path = out / "contrast_grids.png"
     fig.tight_layout(), fig.savefig(path, dpi=DPI), plt.close(fig)
@@ -240,7 +434,11 @@ def plot_run(path: Path) -> list[Path]:
         return []
     paths = [initial_design(cfg, rows, out), history(cfg, rows, out)]
     paths += surrogate_maps(cfg, rows, out)
-    for extra in (contrast_grids(cfg, rows, out), member_probabilities(cfg, rows, out)):
+    for extra in (
+        contrast_grids(cfg, rows, out),
+        info_maps(cfg, rows, out),
+        member_probabilities(cfg, rows, out),
+    ):
         if extra:
             paths.append(extra)
     return paths
