@@ -305,7 +305,8 @@ def surrogate_maps(cfg, rows, out: Path) -> list[Path]:
         fig.legend(handles, names, loc="lower center", ncol=3, fontsize=8, frameon=False)
         when = "after the initial design" if s == 0 else f"after iteration {s}"
         fig.suptitle(f"Surrogate of {label} {when} ({nobs} observations)")
-        fig.tight_layout(rect=(0, 0.1, 1, 1))
+        # fixed margins: tight_layout's measuring pass was a third of the drawing time
+        fig.subplots_adjust(left=0.08, right=0.96, bottom=0.22, top=0.86, wspace=0.25)
         p = out / f"surrogate_it{s:02d}.png"
         fig.savefig(p, dpi=DPI), plt.close(fig)
         paths.append(p)
