@@ -136,3 +136,13 @@ def default_config() -> dict:
 # README's `spanbo bench` seconds per step times the steps of A = 1, k = 0.49
 # (quick 0.0122 x 1914, standard 0.073 x 3828, fine 0.406 x 7656), in quick units.
 PLATE_PRIOR_COSTS = {"quick": 1.0, "standard": 12.0, "fine": 133.0}
+
+# Progress of the evaluations in flight (progress.py): each writes its progress file
+# at most every PROGRESS_WRITE_S seconds; the driver reads them every PROGRESS_POLL_S
+# seconds for its bars and, when stderr is not a terminal (a batch job's log), prints
+# one line per evaluation in flight every PROGRESS_LOG_S seconds. A file not updated
+# for PROGRESS_STALE_S seconds is flagged as such in the bars and in `spanbo report`.
+PROGRESS_WRITE_S = 1.0
+PROGRESS_POLL_S = 0.5
+PROGRESS_LOG_S = 60.0
+PROGRESS_STALE_S = 120.0

@@ -149,6 +149,8 @@ pub enum IbError {
     BadFactorData(&'static str),
     /// The stream operator failed (its own error, as text).
     Operator(String),
+    /// A stop was requested ([`crate::interrupt`]) before the build finished.
+    Interrupted,
 }
 
 impl std::fmt::Display for IbError {
@@ -191,6 +193,7 @@ impl std::fmt::Display for IbError {
             }
             IbError::BadFactorData(why) => write!(f, "cached force factor is malformed: {why}"),
             IbError::Operator(why) => write!(f, "stream operator failed: {why}"),
+            IbError::Interrupted => write!(f, "force-system build interrupted"),
         }
     }
 }
