@@ -339,13 +339,15 @@ def test_import_spanbo_is_light():
         "r = spanbo.maximize(lambda x: -x * x, {'x': (-1, 1)}, n_initial=3, n_iter=1); "
         "print(sorted(m for m in light if m.startswith(('numpy', 'scipy', 'spanbo.')))); "
         "print(sorted(m for m in sys.modules if m.split('.')[0] in "
-        "('matplotlib', 'dask', 'distributed') or m == 'spanbo._solver'))"
+        "('matplotlib', 'dask', 'distributed')))"
     )
+    # A run loads the extension (the config reads the solver's case spec), never the
+    # plotting or cluster libraries; `import spanbo` alone loads none of them.
     p = run("-X", "importtime", "-c", code)
     assert p.returncode == 0, p.stderr
     assert p.stdout.splitlines() == ["[]", "[]"]
     imported = {line.rsplit("|", 1)[-1].strip() for line in p.stderr.splitlines() if "|" in line}
-    assert "spanbo.api" in imported and "spanbo._solver" not in imported
+    assert "spanbo.api" in imported
     assert not any(m.startswith(("matplotlib", "dask", "distributed")) for m in imported)
 
 

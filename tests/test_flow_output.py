@@ -210,7 +210,8 @@ def test_flow_flags_without_what_they_need_are_refused_at_once(flags, line):
 
 
 @pytest.mark.parametrize("flags, line", REFUSED)
-def test_the_refusal_comes_before_numpy_or_the_run_is_imported(flags, line):
+def test_the_refusal_comes_before_the_run_is_imported(flags, line):
+    # numpy is loaded with the solver's case spec, which gives the options' defaults
     code = (
         "import sys\nfrom spanbo.cli import main\ntry:\n    main(sys.argv[1:])\n"
         "except SystemExit as e:\n"
@@ -220,7 +221,8 @@ def test_the_refusal_comes_before_numpy_or_the_run_is_imported(flags, line):
     p = subprocess.run(
         [sys.executable, "-c", code, *argv], capture_output=True, text=True, timeout=120
     )
-    assert p.stdout.split() == ["2", "False", "False"] and p.stderr.startswith(line)
+    out = p.stdout.split()
+    assert (out[0], out[2]) == ("2", "False") and p.stderr.startswith(line)
 
 
 def test_a_plate_campaign_draws_the_flow_at_its_best_point(tmp_path, cache):

@@ -1,5 +1,6 @@
 """The flow solver through its Python binding: short runs on the quick grid."""
 
+import dataclasses
 import json
 import subprocess
 import sys
@@ -238,19 +239,20 @@ def test_sigterm_stops_the_force_system_build_at_once(tmp_path):
 
     from spanbo.solver import call_stoppable, sigterm_as_exit
 
-    kw = dict(a=1.0, k=0.49, resolution="standard", t_skip=0.1, t_end=0.2)
+    spec = PlateSpec(A=1.0, k=0.49, resolution="standard", t_skip=0.1, t_end=0.2)
     timer = threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGTERM))
     t0 = time.monotonic()
     try:
         with pytest.raises(SystemExit), sigterm_as_exit():
             timer.start()
-            call_stoppable(_solver.PlateSimulation, **kw)  # about 9 s on 2 cores
+            call_stoppable(_solver.PlateSimulation, spec.case())  # 9-19 s on 2 cores
     finally:
         timer.cancel()
     took = time.monotonic() - t0
     assert 1.0 <= took < 3.0, f"the build went on {took - 1.0:.1f} s after SIGTERM"
     # the request is withdrawn: the next call runs to its end
-    sim = call_stoppable(_solver.PlateSimulation, **dict(kw, resolution="quick"))
+    quick = dataclasses.replace(spec, resolution="quick")
+    sim = call_stoppable(_solver.PlateSimulation, quick.case())
     call_stoppable(sim.advance, 3)
     assert sim.steps == 3
 

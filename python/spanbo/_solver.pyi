@@ -11,6 +11,17 @@ class SolverError(RuntimeError):
     """The flow solver stopped: non-finite fields, CFL exceeded, or a failed
     factorisation."""
 
+class Interrupted(RuntimeError):
+    """A stop was requested (``request_stop``) before the force-system build
+    finished."""
+
+def request_stop() -> None:
+    """Asks the simulation running in this process to stop at its next check (between
+    the force-system build's batches, between time steps)."""
+
+def clear_stop() -> None:
+    """Withdraws a stop request (before the next simulation starts)."""
+
 def case_spec() -> dict[str, Any]:
     """Every plate case parameter by name (``default`` (None where the solver derives
     it), ``min``, ``max``, ``min_open``, ``integer``, ``unit``, ``doc``, ``rule``), and
