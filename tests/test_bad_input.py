@@ -249,6 +249,7 @@ def test_evaluate_snapshot_without_out_is_refused_at_once():
         (["--A", "1", "--k", "5"], "--k"),
         (["--A", "1", "--k", "0.5", "--aoa", "60"], "--aoa"),
         (["--A", "1", "--k", "0.5", "--re", "1e4"], "--re"),
+        (["--A", "1", "--k", "0.5", "--t-end", "0.5"], "--t-end"),
     ],
 )
 def test_evaluate_names_the_flag_the_user_typed(args, flag):

@@ -331,7 +331,15 @@ def _spec_or_exit(**kw):
 
 
 # PlateSpec's fields -> the flags of `spanbo evaluate` that set them
-_FLAGS = {"A": "--A", "k": "--k", "aoa": "--aoa", "re": "--re", "resolution": "--resolution"}
+_FLAGS = {
+    "A": "--A",
+    "k": "--k",
+    "aoa": "--aoa",
+    "re": "--re",
+    "resolution": "--resolution",
+    "t_skip": "--t-skip",
+    "t_end": "--t-end",
+}
 
 
 def _check_spec_flags(spec) -> None:

@@ -72,12 +72,14 @@ _SOLVER_NAMES = {
     "aoa": "aoa",
     "re": "re",
     "resolution": "resolution",
+    "t_skip": "t_skip",
+    "t_end": "t_end",
 }
 
 
 class SpecError(ValueError):
     """A case the solver refuses. ``param`` is the PlateSpec field at fault (A, k, aoa,
-    re, resolution; None when the solver names another) and ``what`` the rest of its
+    re, resolution, t_skip, t_end; None when the solver names another) and ``what`` the rest of its
     message (``"5: must be in [0, 4] chords"``), so that callers can name their own key."""
 
     def __init__(self, message: str):
