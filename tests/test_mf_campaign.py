@@ -256,6 +256,37 @@ def test_stop_rule_never_fires_where_the_levels_agree(tmp_path):
     assert res["evaluations"] > 8 and res["cost"] > 5 - 1.0  # until no top one fits
 
 
+def test_a_lower_level_far_from_the_next_is_dropped_while_the_top_continues(tmp_path):
+    # three levels of branin-mf, the cheapest shifted by 1e6: its error (the change
+    # to z0.5) is about 1e6, so its largest EI (Branin spans a few hundred) is far
+    # below 1e-3 x 1e6 and the rule drops it; the top's error, the natural z0.5 -> z1
+    # change, is of order 1, so 1e-3 of it is far below the top's largest EI and
+    # the top level goes on to the budget, the middle level taking the lower role
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(
+        command_config(
+            problem="branin-mf",
+            extra=" --lowest-shift 1e6",
+            levels=("z0", "z0.5", "z1"),
+            fidelity="initial = [6, 4, 3]\nbudget = 6\nprior_costs = [1, 10, 100]\n"
+            "cost = 'prior'\nstop_tolerance = 1e-3\n",
+        )
+    )
+    optimize(cfg, tmp_path / "run")
+    res = json.loads((tmp_path / "run" / "result.json").read_text())
+    assert [e["level"] for e in res["stop_rule"]] == ["z0"]
+    (drop,) = res["stop_rule"]
+    assert drop["error"] == pytest.approx(1e6, rel=1e-3)
+    assert 0 <= drop["max_ei"] < drop["tolerance"] * drop["error"]
+    assert res["stop_reason"].startswith("budget")
+    rows = read_rows(tmp_path / "run" / "history.csv")
+    after = [r for r in rows if int(r["id"]) >= drop["at"]]
+    assert after and not [r for r in after if r["fidelity"] == "z0"]
+    assert [r for r in after if r["fidelity"] == "z1"]  # the top goes on after the drop
+    assert [r for r in after if r["fidelity"] == "z0.5"]  # the lower role moves up
+    assert res["evaluations_per_level"]["z1"] > 3
+
+
 def test_level_errors_are_the_mean_change_at_shared_points():
     opt = MultiFidelityOptimizer([[0.0, 1.0]], (1.0, 10.0, 100.0), 100.0, initial=(4, 3, 2))
     obs = [

@@ -28,6 +28,30 @@ def test_known_maxima(cls, xopt):
     assert np.all(cls.f(xs) <= cls.optimum + 1e-9)
 
 
+@pytest.mark.parametrize(
+    "cls,xopt",
+    [
+        (Cosine, [0.01, -0.01]),
+        (Branin, [np.pi, 2.275]),
+        (Hartmann3, [0.114614, 0.555649, 0.852547]),
+        (Hartmann6, [0.20169, 0.150011, 0.476874, 0.275332, 0.311652, 0.6573]),
+    ],
+)
+def test_stated_maxima_are_attained_to_float_precision(cls, xopt):
+    # regrets are measured against `optimum`: a local maximiser started at the published
+    # point must reach it to round-off, neither short of it nor above it
+    from scipy.optimize import minimize
+
+    r = minimize(
+        lambda x: -cls.f(x)[0],
+        np.array(xopt),
+        method="L-BFGS-B",
+        bounds=cls.default_bounds,
+        options={"ftol": 1e-16, "gtol": 1e-12},
+    )
+    assert -r.fun == pytest.approx(cls.optimum, abs=1e-12)
+
+
 def test_cosine_formula():
     assert Cosine.f(np.array([0.2, 0.4]))[0] == pytest.approx(
         0.1 * (np.cos(np.pi) + np.cos(2 * np.pi)) - 0.2

@@ -1,12 +1,13 @@
 """A multi-fidelity command objective for tests/test_mf_campaign.py, in plain Python
 (no imports beyond the standard library, so it starts in milliseconds):
 
-    python mf_command.py PROBLEM LEVEL X1 [X2] [--low-shift S] [--low-is-high]
-                         [--sleep LOW HIGH] [--log FILE]
+    python mf_command.py PROBLEM LEVEL X1 [X2] [--low-shift S] [--lowest-shift S]
+                         [--low-is-high] [--sleep LOW HIGH] [--log FILE]
 
 prints {"objective": f} with f the value of PROBLEM (forrester-mf: levels low, high;
 branin-mf: levels z0, z0.5, z1) at LEVEL, the formulas of spanbo.objectives.analytic.
---low-shift adds S to every level but the top one; --low-is-high makes every level
+--low-shift adds S to every level but the top one; --lowest-shift adds S to the
+cheapest level only; --low-is-high makes every level
 the top one; --sleep waits LOW seconds at the cheapest level and HIGH at the others;
 --log appends "start T" and "end T" lines around the evaluation."""
 
@@ -42,6 +43,8 @@ def main(argv):
         a = argv[i]
         if a == "--low-shift":
             opts["shift"], i = float(argv[i + 1]), i + 2
+        elif a == "--lowest-shift":
+            opts["lowest"], i = float(argv[i + 1]), i + 2
         elif a == "--low-is-high":
             opts["same"], i = True, i + 1
         elif a == "--sleep":
@@ -63,6 +66,8 @@ def main(argv):
     value = f(levels[-1] if opts.get("same") else level, *xs)
     if level != levels[-1]:
         value += opts.get("shift", 0.0)
+    if level == levels[0]:
+        value += opts.get("lowest", 0.0)
     if opts.get("log"):
         with open(opts["log"], "a") as fh:
             fh.write(f"end {time.time()!r}\n")

@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..objectives.analytic import _H3_A, _H3_P, _H6_A, _H6_P, _H_ALPHA
+from ..objectives.analytic import _H3_A, _H3_P, _H6_A, _H6_P, _H_ALPHA, Hartmann3
 
 SHIFT = 0.1  # of the box width: the translation of every textbook box (see above)
 
@@ -248,7 +248,7 @@ PROBLEMS: dict[str, Problem] = {
             -3.86278,
             5e-6,
             ((0.114614, 0.555649, 0.852547),),
-            -3.862779787332662,
+            -Hartmann3.optimum,
         ),
         Problem("rosenbrock", rosenbrock, _box(-5.0, 10.0, 4), 0.0, 0.0, ((1.0,) * 4,), 0.0),
         Problem(

@@ -78,11 +78,14 @@ def _hartmann(x, a, p):
 
 
 class Hartmann3(_Analytic):
-    """Hartmann-3 (sign flipped to a maximum) on [0, 1]^3; maximum 3.86278."""
+    """Hartmann-3 (sign flipped to a maximum) on [0, 1]^3; maximum 3.86278 (published),
+    3.862779787332662 to float precision at (0.1145889, 0.5556489, 0.8525470) (L-BFGS-B
+    from 300 random starts; the 3.86278214782076 sometimes quoted is 2.4e-6 above it,
+    and is attained nowhere)."""
 
     names = ("x1", "x2", "x3")
     default_bounds = ((0.0, 1.0),) * 3
-    optimum = 3.86278214782076
+    optimum = 3.862779787332662
 
     @staticmethod
     def f(x):
