@@ -227,11 +227,25 @@ def test_an_initial_design_that_wholly_fails_is_one_line_with_the_first_reason(t
     assert len((tmp_path / "run" / "history.csv").read_text().splitlines()) == 4
 
 
-def test_an_unwritable_out_is_one_line(tmp_path):
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["optimize", "c.toml", "--quiet"],
+        ["test-function", "cosine", "--quiet"],
+        ["evaluate", "--A", "1", "--k", "0.49", "--snapshot", "--quiet"],
+        ["validate", "plate-re100"],
+    ],
+    ids=lambda c: c[0],
+)
+def test_an_unwritable_out_is_one_line_naming_it_before_anything_runs(tmp_path, command):
+    # root writes through permission bits; a path under a regular file fails for anyone
     (tmp_path / "c.toml").write_text(RUN)
-    (tmp_path / "file").write_text("")
-    line = one_line_exit_2(cli("optimize", tmp_path / "c.toml", "--out", tmp_path / "file" / "r"))
-    assert "--out" in line
+    (tmp_path / "file").write_text("kept")
+    out = tmp_path / "file" / "r"
+    args = [tmp_path / a if a == "c.toml" else a for a in command]
+    line = one_line_exit_2(cli(*args, "--out", out))
+    assert line == f"error: --out: cannot write to {out} (Not a directory)", line
+    assert (tmp_path / "file").read_text() == "kept"
 
 
 def test_evaluate_snapshot_without_out_is_refused_at_once():

@@ -54,8 +54,32 @@ def guarded(fn):
         except KeyboardInterrupt:
             click.echo("interrupted; run the same command again to resume", err=True)
             sys.exit(130)
+        except OSError as e:
+            from .durable import DISK_ERRORS
+
+            if e.errno not in DISK_ERRORS:
+                raise
+            # a full disk mid-run: every file is written whole or not at all, so what
+            # was written before stays readable and the run resumes from it
+            where = f" {e.filename}" if e.filename else ""
+            click.echo(
+                f"error: cannot write{where}: {e.strerror or e}; what was written before "
+                "is intact: free space and run the same command again to resume",
+                err=True,
+            )
+            sys.exit(1)
 
     return wrapper
+
+
+def _writable_out(out) -> None:
+    """--out made and written to before anything runs; one line naming it if it cannot."""
+    from .durable import writable_dir
+
+    try:
+        writable_dir(out)
+    except OSError as e:
+        raise BadInput(f"--out: cannot write to {out} ({e.strerror or e})") from None
 
 
 def _limit_blas_threads() -> None:
@@ -492,6 +516,9 @@ def evaluate(
     from .flow import FLOW_DIR, FLOW_PVD, PLATE_PVD, SnapshotSeries
     from .solver import (
         CHECKPOINT_NAME,
+        FLOW_PNG,
+        FORCES_PNG,
+        OUTPUTS,
         RunCheckpoint,
         default_cache_dir,
         run_plate,
@@ -508,7 +535,8 @@ def evaluate(
         if outp.exists():
             held = {f.name for f in outp.iterdir() if not f.name.startswith(".")}
         # an interrupted run leaves its checkpoint and the snapshots taken so far
-        resumable = {CHECKPOINT_NAME, FLOW_DIR, FLOW_PVD, PLATE_PVD}
+        # (and, when a full disk stopped it at the end, the outputs written before)
+        resumable = {CHECKPOINT_NAME, FLOW_DIR, FLOW_PVD, PLATE_PVD, *OUTPUTS}
         if held and (CHECKPOINT_NAME not in held or held - resumable):
             raise BadInput(f"--out: {outp} is not empty")
         checkpoint = RunCheckpoint(outp / CHECKPOINT_NAME, 60.0 * checkpoint_every)
@@ -522,6 +550,8 @@ def evaluate(
         t_skip=t_skip,
     )
     _check_spec_flags(spec)
+    if out:
+        _writable_out(out)
     series = None
     if snapshot:
         every = SNAPSHOT_EVERY if snapshot_every is None else snapshot_every
@@ -554,7 +584,7 @@ def evaluate(
         write_outputs(Path(out), spec, res)
         from .plots import force_histories
 
-        force_histories([Path(out)], Path(out) / "forces.png")
+        force_histories([Path(out)], Path(out) / FORCES_PNG)
         if picture:
             from .defaults import PICTURE_REGION
             from .flow import flow_box
@@ -563,7 +593,7 @@ def evaluate(
             title = f"A = {amplitude:g}, k = {k:g}, {resolution} grid"
             if not quiet:
                 click.echo(f"drawing {Path(out) / 'flow.png'}", err=True)
-            draw_flow(flow_box(sim, spec, PICTURE_REGION), Path(out) / "flow.png", title)
+            draw_flow(flow_box(sim, spec, PICTURE_REGION), Path(out) / FLOW_PNG, title)
         checkpoint.remove()
     resumed = res.setup.get("resumed_at_step")
     if resumed is not None:
@@ -704,6 +734,8 @@ def validate(case, resolution, aoa, t_end, out, as_json):
     averaged over the last 5 time units (t in [15, 20] by default)."""
     from .validation import run_re100
 
+    if out:
+        _writable_out(out)
     rows = run_re100(resolution, list(aoa), t_end, out, echo=lambda s: click.echo(s))
     if as_json:
         click.echo(json.dumps(rows))

@@ -14,6 +14,7 @@ import os
 from pathlib import Path
 
 from .config import ConfigError
+from .durable import append_durable, write_atomic
 
 FIXED = ("id", "phase", "iteration")
 TAIL = ("wall_s", "started", "finished", "error", "info")
@@ -68,12 +69,7 @@ class History:
             self._append_text(",".join(self.cols) + "\n")
 
     def _append_text(self, text: str) -> None:
-        fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-        try:
-            os.write(fd, text.encode())
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+        append_durable(self.path, text.encode())
 
     def repair(self) -> int:
         """Drop a torn last line left by a crash; returns the bytes dropped."""
@@ -101,8 +97,6 @@ class History:
 
     def rewrite(self, rows: list[dict]) -> None:
         """Replace the whole file by the header and ``rows``, atomically."""
-        from .durable import write_atomic
-
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(self.cols)

@@ -28,6 +28,11 @@ from .defaults import RESOLUTION, plate_default
 from .durable import write_atomic
 
 CHECKPOINT_NAME = "checkpoint.npz"
+# what `spanbo evaluate --out DIR` writes at the end of the run, before it removes the
+# checkpoint (so a run stopped while writing them continues from it)
+FORCES_PNG = "forces.png"
+FLOW_PNG = "flow.png"
+OUTPUTS = ("forces.csv", "run.json", FORCES_PNG, FLOW_PNG)
 
 
 def default_cache_dir() -> Path:
@@ -438,14 +443,9 @@ def write_outputs(out: Path, spec: PlateSpec, res: PlateResult, extra: dict | No
     """forces.csv (t, C_D, C_L, C_S) and run.json (the case, setup, summary) in ``out``."""
     out.mkdir(parents=True, exist_ok=True)
     h = res.history
-    np.savetxt(
-        out / "forces.csv",
-        np.column_stack([h["t"], h["cd"], h["cl"], h["cs"]]),
-        delimiter=",",
-        header="t,cd,cl,cs",
-        comments="",
-        fmt="%.10g",
-    )
+    table = np.column_stack([h["t"], h["cd"], h["cl"], h["cs"]])
+    fmt = {"delimiter": ",", "header": "t,cd,cl,cs", "comments": "", "fmt": "%.10g"}
+    write_atomic(out / "forces.csv", lambda f: np.savetxt(f, table, **fmt))
     from .campaign import versions
 
     meta = {
@@ -456,7 +456,8 @@ def write_outputs(out: Path, spec: PlateSpec, res: PlateResult, extra: dict | No
         "versions": versions(),
         **(extra or {}),
     }
-    (out / "run.json").write_text(json.dumps(meta, indent=1, default=float))
+    text = json.dumps(meta, indent=1, default=float)
+    write_atomic(out / "run.json", lambda f: f.write(text))
 
 
 def peak_rss_mb() -> float:
