@@ -8,12 +8,12 @@ import json
 import math
 import os
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import ROOT, python
+from helpers import spanbo as spanbo_cli
 
 import spanbo
 from spanbo.campaign import Campaign
@@ -21,8 +21,6 @@ from spanbo.config import from_dict
 from spanbo.history import read_rows
 from spanbo.objectives import Branin, Cosine, Evaluation
 
-ROOT = Path(__file__).resolve().parent.parent
-ENV = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
 COSINE_BOX = {"x1": (-1.0, 1.0), "x2": (-1.0, 1.0)}
 NO_PLOTS = {"plots": {"enabled": False}}
 TIMING = ("wall_s", "started", "finished")
@@ -35,22 +33,6 @@ def cosine(x1, x2):
 
 def neg_cosine(x1, x2):
     return -cosine(x1, x2)
-
-
-def run(*args, cwd=ROOT):
-    return subprocess.run(
-        [sys.executable, *map(str, args)],
-        capture_output=True,
-        text=True,
-        env=ENV,
-        cwd=cwd,
-        stdin=subprocess.DEVNULL,
-        timeout=300,
-    )
-
-
-def spanbo_cli(*args):
-    return run("-m", "spanbo.cli", *args)
 
 
 def _points(history):
@@ -343,7 +325,7 @@ def test_import_spanbo_is_light():
     )
     # A run loads the extension (the config reads the solver's case spec), never the
     # plotting or cluster libraries; `import spanbo` alone loads none of them.
-    p = run("-X", "importtime", "-c", code)
+    p = python("-X", "importtime", "-c", code)
     assert p.returncode == 0, p.stderr
     assert p.stdout.splitlines() == ["[]", "[]"]
     imported = {line.rsplit("|", 1)[-1].strip() for line in p.stderr.splitlines() if "|" in line}
@@ -353,7 +335,7 @@ def test_import_spanbo_is_light():
 
 # -- the examples --------------------------------------------------------------------
 def test_example_maximize_branin():
-    p = run(ROOT / "examples" / "maximize_branin.py")
+    p = python(ROOT / "examples" / "maximize_branin.py")
     assert p.returncode == 0, p.stderr
     m = re.match(r"best evaluated: (\S+) at (\{.*\}) \(25 evaluations\)$", p.stdout.splitlines()[0])
     best, x = float(m[1]), ast.literal_eval(m[2])
@@ -363,7 +345,7 @@ def test_example_maximize_branin():
 
 
 def test_example_ask_tell():
-    p = run(ROOT / "examples" / "ask_tell.py")
+    p = python(ROOT / "examples" / "ask_tell.py")
     assert p.returncode == 0, p.stderr
     m = re.match(r"best evaluated: (\S+) at x = (\S+), y = (\S+)$", p.stdout.splitlines()[0])
     best, x, y = map(float, m.groups())
@@ -374,7 +356,7 @@ def test_example_ask_tell():
 
 def test_example_own_objective_campaign(tmp_path):
     d = tmp_path / "run"
-    p = run(ROOT / "examples" / "own_objective_campaign.py", d)
+    p = python(ROOT / "examples" / "own_objective_campaign.py", d)
     assert p.returncode == 0, p.stderr
     rows = read_rows(d / "history.csv")
     assert len(rows) == 18
@@ -388,7 +370,7 @@ def test_example_own_objective_campaign(tmp_path):
     table = [line for line in p.stdout.splitlines() if re.match(r"\s+\d+\s+(initial|bo)", line)]
     assert len(table) == 18
     before = (d / "history.csv").read_bytes()
-    again = run(ROOT / "examples" / "own_objective_campaign.py", d)  # resumes: nothing to do
+    again = python(ROOT / "examples" / "own_objective_campaign.py", d)  # resumes: nothing to do
     assert again.returncode == 0, again.stderr
     assert again.stdout.splitlines()[0] == best  # no evaluation ran
     assert (d / "history.csv").read_bytes() == before

@@ -273,25 +273,44 @@ def test_evaluate_names_the_flag_the_user_typed(args, flag):
     assert "design_" not in line and time.time() - t0 < 2.0
 
 
+PLATE = "[objective]\nkind = 'plate'\n"
+
+
 @pytest.mark.parametrize(
     "text, key",
     [
-        ("aoa = 60.0\n", "objective.aoa"),
-        ("re = 10000.0\n", "objective.re"),
-        ("[variables]\nA = [0.0, 5.0]\nk = [0.0, 1.0]\n", "variables.A"),
-        ("[variables]\nA = [-1.0, 1.0]\nk = [0.0, 1.0]\n", "variables.A"),
-        ("[variables]\nA = [0.0, 1.0]\nk = [0.0, 50.0]\n", "variables.k"),
-        ("periods = -1\n", "objective.periods"),
+        ("[optimizer\n", "malformed TOML"),
+        ("[optimizer]\nitertions = 3\n", "optimizer.itertions"),
+        ("[optimizer]\niterations = 'x'\n", "optimizer.iterations"),
+        ("[optimizer]\niterations = -2\n", "optimizer.iterations"),
+        ("[optimizer]\nmax_evaluations = -1\n", "optimizer.max_evaluations"),
+        ("[variables]\nx1 = [1.0, -1.0]\nx2 = [-1.0, 1.0]\n", "variables.x1"),
+        ("[variables]\nx1 = [0.0, 0.0]\nx2 = [-1.0, 1.0]\n", "variables.x1"),
+        ("[objective]\nkind = 'nope'\n", "objective.kind"),
+        # a plate case beyond the solver's limits, named by its key with the solver's rule
+        (PLATE + "aoa = 60.0\n", "objective.aoa"),
+        (PLATE + "re = 10000.0\n", "objective.re"),
+        (PLATE + "\n[variables]\nA = [0.0, 5.0]\nk = [0.0, 1.0]\n", "variables.A"),
+        (PLATE + "\n[variables]\nA = [-1.0, 1.0]\nk = [0.0, 1.0]\n", "variables.A"),
+        (PLATE + "\n[variables]\nA = [0.0, 1.0]\nk = [0.0, 50.0]\n", "variables.k"),
+        (PLATE + "periods = -1\n", "objective.periods"),
     ],
 )
-def test_a_plate_case_beyond_the_solvers_limits_names_its_key(tmp_path, text, key):
+def test_the_line_names_the_key_and_a_directory_is_kept(tmp_path, text, key):
     from spanbo.defaults import rule
 
-    cfg = tmp_path / "plate.toml"
-    cfg.write_text("[objective]\nkind = 'plate'\n" + text.replace("[variables]", "\n[variables]"))
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(text)
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "keep.txt").write_text("precious")
     t0 = time.time()
-    line = one_line_exit_2(cli("optimize", cfg, "--out", tmp_path / "run", "--quiet"))
-    assert line.startswith(f"error: {key}: "), line
-    name = key.split(".")[1]
-    assert rule(name) in line  # the solver's own limit, read through the binding
-    assert not (tmp_path / "run").exists() and time.time() - t0 < 2.0
+    line = one_line_exit_2(cli("optimize", cfg, "--out", out, "--quiet"))
+    plate = text.startswith(PLATE)
+    assert line.startswith(f"error: {key}: ") if plate else key in line, line
+    if plate:
+        assert rule(key.split(".")[1]) in line  # the solver's own limit, via the binding
+        assert time.time() - t0 < 2.0  # refused before any simulation is set up
+    assert files(out) == {"keep.txt": b"precious"}
+    one_line_exit_2(cli("optimize", cfg, "--out", tmp_path / "new", "--quiet"))
+    assert not (tmp_path / "new").exists()

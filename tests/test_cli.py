@@ -2,33 +2,14 @@
 
 import json
 import os
-import signal
-import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers import ROOT, killed_mid_run, spanbo
 
-ROOT = Path(__file__).resolve().parent.parent
-ENV = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
 TIMING = {"wall_s", "started", "finished"}
-
-
-def spanbo(*args, cwd=None, check=False):
-    p = subprocess.run(
-        [sys.executable, "-m", "spanbo.cli", *map(str, args)],
-        capture_output=True,
-        text=True,
-        env=ENV,
-        cwd=cwd,
-        stdin=subprocess.DEVNULL,
-        timeout=600,
-    )
-    if check and p.returncode != 0:
-        raise AssertionError(p.stderr)
-    return p
 
 
 def _rows(d: Path):
@@ -111,29 +92,16 @@ def _write(tmp_path, name, text):
     return p
 
 
-@pytest.mark.parametrize(
-    "text,needle",
-    [
-        ("[optimizer\n", "malformed TOML"),
-        ("[optimizer]\nitertions = 3\n", "optimizer.itertions"),
-        ("[optimizer]\niterations = 'x'\n", "optimizer.iterations"),
-        ("[optimizer]\niterations = -2\n", "optimizer.iterations"),
-        ("[optimizer]\nmax_evaluations = -1\n", "optimizer.max_evaluations"),
-        ("[variables]\nx1 = [1.0, -1.0]\nx2 = [-1.0, 1.0]\n", "variables.x1"),
-        ("[variables]\nx1 = [0.0, 0.0]\nx2 = [-1.0, 1.0]\n", "variables.x1"),
-        ("[objective]\nkind = 'nope'\n", "objective.kind"),
-    ],
-)
-def test_bad_input_exits_2_with_one_line_and_keeps_the_directory(tmp_path, text, needle):
+def test_bad_input_exits_2_with_one_line_and_keeps_the_directory(tmp_path):
+    # as a user's shell sees it (the kinds of bad input: tests/test_bad_input.py)
     out = tmp_path / "run"
     out.mkdir()
     (out / "keep.txt").write_text("precious")
-    p = spanbo("optimize", _write(tmp_path, "c.toml", text), "--out", out)
+    p = spanbo("optimize", _write(tmp_path, "c.toml", "[optimizer]\nitertions = 3\n"), "--out", out)
     assert p.returncode == 2
-    err = p.stderr.strip().splitlines()
-    assert len(err) == 1 and needle in err[0] and "Traceback" not in p.stderr
+    err = p.stderr.splitlines()
+    assert len(err) == 1 and err[0].startswith("error: optimizer.itertions: unknown key"), err
     assert sorted(os.listdir(out)) == ["keep.txt"]
-    assert (out / "keep.txt").read_text() == "precious"
 
 
 def test_workers_override_is_recorded_and_may_change_on_resume(tmp_path):
@@ -221,29 +189,7 @@ def test_resume_after_sigkill_equals_an_uninterrupted_run(tmp_path):
     rng = np.random.default_rng(11)
     for trial in range(3):
         out = tmp_path / f"killed{trial}"
-        proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "spanbo.cli",
-                "optimize",
-                str(cfg),
-                "--out",
-                str(out),
-                "--quiet",
-            ],
-            env=ENV,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-        # kill at a random moment once the run has started writing
-        deadline = time.time() + 60
-        while not (out / "history.csv").exists() and time.time() < deadline:
-            time.sleep(0.02)
-        time.sleep(float(rng.uniform(0.0, 1.5)))
-        proc.send_signal(signal.SIGKILL)
-        proc.wait()
-        partial = len(_rows(out)) if (out / "history.csv").exists() else 0
+        partial = killed_mid_run(cfg, out, float(rng.uniform(0.0, 1.5)))
         spanbo("optimize", cfg, "--out", out, "--quiet", check=True)
         got = _rows(out)
         assert got == expected, f"trial {trial}: killed after {partial} rows"
@@ -283,27 +229,6 @@ def test_resume_after_sigkill_with_two_workers_equals_an_uninterrupted_run(tmp_p
     rng = np.random.default_rng(3)
     for trial in range(2):
         out = tmp_path / f"killed{trial}"
-        proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "spanbo.cli",
-                "optimize",
-                str(cfg),
-                "--out",
-                str(out),
-                "--quiet",
-            ],
-            env=ENV,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-        deadline = time.time() + 60
-        while not (out / "history.csv").exists() and time.time() < deadline:
-            time.sleep(0.02)
-        time.sleep(float(rng.uniform(0.3, 2.0)))
-        proc.send_signal(signal.SIGKILL)
-        proc.wait()
-        partial = len(_rows(out)) if (out / "history.csv").exists() else 0
+        partial = killed_mid_run(cfg, out, float(rng.uniform(0.3, 2.0)))
         spanbo("optimize", cfg, "--out", out, "--quiet", check=True)
         assert keep(_rows(out)) == expected, f"trial {trial}: killed after {partial} rows"

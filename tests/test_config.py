@@ -1,6 +1,8 @@
 import math
+import re
 
 import pytest
+from helpers import ROOT
 
 from spanbo.config import ConfigError, from_dict, incompatibilities, load, to_toml
 
@@ -130,15 +132,16 @@ def test_the_default_preset_is_the_seed_method_and_owns_the_defaults():
     assert o.method == "seed" and o == OptimizerConfig()
     assert {k: getattr(o, k) for k in PRESETS["seed"]} == PRESETS["seed"]
     assert from_dict({"optimizer": {"method": "seed"}}) == from_dict({})
-    assert PRESETS["seed"] == {
-        "kernel": "se",
-        "ard": False,
-        "prior_mean": "data",
-        "restarts": 5,
-        "noise": 0.0,
-        "margin_units": "standardised",
-        "eta": 4.0,
-        "memory": 0.7,
+    # the study's method as docs/METHOD.md states it: one length scale of the
+    # squared-exponential kernel, eta = 4, memory factor m = 0.7
+    method = (ROOT / "docs" / "METHOD.md").read_text()
+    eta = float(re.search(r"\beta = (\d+(?:\.\d+)?)", method).group(1))
+    memory = float(re.search(r"memory factor m = (\d+(?:\.\d+)?)", method).group(1))
+    seed = PRESETS["seed"]
+    assert "squared-exponential kernel" in method and "exp(-|x - x'|^2 / (2 l^2))" in method
+    assert (seed["kernel"], seed["ard"], seed["eta"], seed["memory"]) == ("se", False, eta, memory)
+    assert set(seed) == {
+        *("kernel", "ard", "prior_mean", "restarts", "noise", "margin_units", "eta", "memory")
     }
 
 

@@ -3,17 +3,14 @@ wall-time columns, measured costs, several (x, level) pairs in flight, resume af
 SIGKILL equal to an uninterrupted run, the report, the stop rule, bad [fidelity]."""
 
 import json
-import os
-import signal
-import subprocess
 import sys
-import time
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from helpers import ROOT, killed_mid_run, python
 
 from spanbo.cli import main
 from spanbo.config import ConfigError, from_dict
@@ -21,9 +18,7 @@ from spanbo.history import read_rows
 from spanbo.mf_loop import MFObservation, MultiFidelityOptimizer
 from spanbo.objectives import BraninMF, ForresterMF
 
-ROOT = Path(__file__).resolve().parent.parent
 SCRIPT = ROOT / "tests" / "data" / "mf_command.py"
-ENV = dict(os.environ, OMP_NUM_THREADS="1", OPENBLAS_NUM_THREADS="1")
 TIMING = {"wall_s", "started", "finished"}
 FAST = "[optimizer]\nraw_samples = 64\nrestarts = 1\nstarts = 2\n[plots]\nenabled = false\n"
 
@@ -162,28 +157,7 @@ def test_resume_after_sigkill_equals_an_uninterrupted_run(tmp_path):
     rng = np.random.default_rng(5)
     for trial in range(2):
         out = tmp_path / f"killed{trial}"
-        proc = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "spanbo.cli",
-                "optimize",
-                str(cfg),
-                "--out",
-                str(out),
-                "--quiet",
-            ],
-            env=ENV,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-        deadline = time.time() + 60
-        while not (out / "history.csv").exists() and time.time() < deadline:
-            time.sleep(0.02)
-        time.sleep(float(rng.uniform(0.2, 1.5)))
-        proc.send_signal(signal.SIGKILL)
-        proc.wait()
-        partial = len(read_rows(out / "history.csv"))
+        partial = killed_mid_run(cfg, out, float(rng.uniform(0.2, 1.5)))
         optimize(cfg, out)
         assert rows_of(out) == expected, f"trial {trial}: killed after {partial} rows"
         assert json.loads((out / "result.json").read_text())["cost"] == pytest.approx(
@@ -217,19 +191,21 @@ def test_report_prints_levels_costs_and_the_top_level_optimum(tmp_path):
     assert {Path(f).name for f in p.stdout.split()} == {"cost.png", "levels.png"}
 
 
+def stop_rule_run(tmp_path: Path, extra: str, budget: str, tolerance: float):
+    """A campaign of the command script (``extra``: its options) with the stop rule at
+    ``tolerance``: the CLI's result and result.json."""
+    cfg = tmp_path / "c.toml"
+    fidelity = f"{budget}\nprior_costs = [1, 10]\ncost = 'prior'\nstop_tolerance = {tolerance}\n"
+    cfg.write_text(command_config(extra=extra, fidelity=fidelity))
+    r = optimize(cfg, tmp_path / "run")
+    return r, json.loads((tmp_path / "run" / "result.json").read_text())
+
+
 def test_stop_rule_fires_when_every_level_is_far_within_its_error(tmp_path):
     # the cheap level is the top one shifted by 1000, so each level's measured error
     # is exactly 1000; the largest EI of a posterior over this range is far below
     # 1 x 1000, so the rule must stop the campaign at its first hedged proposal
-    cfg = tmp_path / "c.toml"
-    cfg.write_text(
-        command_config(
-            extra=" --low-is-high --low-shift 1000",
-            fidelity="budget = 8\nprior_costs = [1, 10]\ncost = 'prior'\nstop_tolerance = 1.0\n",
-        )
-    )
-    r = optimize(cfg, tmp_path / "run")
-    res = json.loads((tmp_path / "run" / "result.json").read_text())
+    r, res = stop_rule_run(tmp_path, " --low-is-high --low-shift 1000", "budget = 8", 1.0)
     assert res["evaluations"] == 8  # the nested design: 5 low, 3 high, nothing after
     assert res["stop_reason"].startswith("stop rule: the largest expected improvement at high")
     assert "stopped: stop rule" in r.stdout
@@ -242,15 +218,7 @@ def test_stop_rule_fires_when_every_level_is_far_within_its_error(tmp_path):
 
 def test_stop_rule_never_fires_where_the_levels_agree(tmp_path):
     # both levels are the same function: every level's error is 0, no EI is below 0
-    cfg = tmp_path / "c.toml"
-    cfg.write_text(
-        command_config(
-            extra=" --low-is-high",
-            fidelity="budget = 5\nprior_costs = [1, 10]\ncost = 'prior'\nstop_tolerance = 1e6\n",
-        )
-    )
-    optimize(cfg, tmp_path / "run")
-    res = json.loads((tmp_path / "run" / "result.json").read_text())
+    _, res = stop_rule_run(tmp_path, " --low-is-high", "budget = 5", 1e6)
     assert res["stop_rule"] == [] and res["stop_reason"].startswith("budget")
     assert res["level_errors"] == {"low": 0.0, "high": 0.0}
     assert res["evaluations"] > 8 and res["cost"] > 5 - 1.0  # until no top one fits
@@ -274,26 +242,14 @@ def test_level_errors_are_the_mean_change_at_shared_points():
 
 
 def test_the_command_script_computes_the_packages_levels():
-    for lev, name in enumerate(ForresterMF.levels):
-        p = subprocess.run(
-            [sys.executable, "-S", str(SCRIPT), "forrester-mf", name, "0.3"],
-            capture_output=True,
-            text=True,
-            check=True,
-        )
-        assert json.loads(p.stdout)["objective"] == pytest.approx(
-            ForresterMF.f_level(lev, np.array([[0.3]]))[0], rel=1e-13
-        )
-    for lev, name in enumerate(BraninMF.levels):
-        p = subprocess.run(
-            [sys.executable, "-S", str(SCRIPT), "branin-mf", name, "1.5", "4"],
-            capture_output=True,
-            text=True,
-            check=True,
-        )
-        assert json.loads(p.stdout)["objective"] == pytest.approx(
-            BraninMF.f_level(lev, np.array([[1.5, 4.0]]))[0], rel=1e-13
-        )
+    cases = [(ForresterMF, "forrester-mf", [0.3]), (BraninMF, "branin-mf", [1.5, 4.0])]
+    for problem, name, x in cases:
+        for lev, level in enumerate(problem.levels):
+            p = python("-S", SCRIPT, name, level, *(f"{v:g}" for v in x))
+            assert p.returncode == 0, p.stderr
+            assert json.loads(p.stdout)["objective"] == pytest.approx(
+                problem.f_level(lev, np.array([x]))[0], rel=1e-13
+            )
 
 
 def test_an_analytic_problem_runs_at_its_own_levels_and_costs(tmp_path):

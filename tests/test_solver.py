@@ -7,6 +7,7 @@ import sys
 
 import numpy as np
 import pytest
+from helpers import spanbo
 
 from spanbo import _solver
 from spanbo.solver import FactorCache, PlateSpec, run_plate
@@ -68,18 +69,9 @@ def test_plate_objective_records_solver_failures(monkeypatch):
     assert ev.status == "failed" and "non-finite" in ev.error
 
 
-def _cli(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "spanbo.cli", *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-
-
 def test_evaluate_cli_json_outputs_and_snapshot(tmp_path):
     out = tmp_path / "ev"
-    p = _cli(
+    p = spanbo(
         "evaluate",
         "--A",
         0.8,
@@ -108,9 +100,9 @@ def test_evaluate_cli_json_outputs_and_snapshot(tmp_path):
     meta = json.loads((out / "run.json").read_text())
     assert meta["case"]["A"] == 0.8
     assert (out / "forces.png").stat().st_size > 10_000
-    both = _cli("plot", out, out)
+    both = spanbo("plot", out, out)
     assert both.returncode == 2 and "--out" in both.stderr
-    cmp = _cli("plot", out, out, "--out", tmp_path / "cmp.png")
+    cmp = spanbo("plot", out, out, "--out", tmp_path / "cmp.png")
     assert cmp.returncode == 0 and (tmp_path / "cmp.png").stat().st_size > 10_000
 
 
@@ -123,13 +115,13 @@ def test_evaluate_cli_json_outputs_and_snapshot(tmp_path):
     ],
 )
 def test_evaluate_bad_input_exits_2(args, needle):
-    p = _cli("evaluate", *args, "--t-skip", 0.1, "--t-end", 0.2)
+    p = spanbo("evaluate", *args, "--t-skip", 0.1, "--t-end", 0.2)
     assert p.returncode == 2 and needle in p.stderr
     assert "Traceback" not in p.stderr
 
 
 def test_bench_json(tmp_path):
-    p = _cli("bench", "--resolution", "quick", "--steps", 2, "--json")
+    p = spanbo("bench", "--resolution", "quick", "--steps", 2, "--json")
     assert p.returncode == 0, p.stderr
     d = json.loads(p.stdout.strip().splitlines()[-1])
     assert d["cells"] == 54 * 48 * 64 and d["s_per_step"] > 0 and d["peak_rss_mb"] > 0
@@ -217,14 +209,14 @@ def test_evaluate_cli_stops_within_3_s_of_sigterm_and_resumes(tmp_path):
     assert "state saved" in err and (out / "checkpoint.npz").exists()
     assert RunCheckpoint(out / "checkpoint.npz").progress()["step"] > 0
     assert not (out / "run.json").exists()
-    p = _cli(*args[3:])
+    p = spanbo(*args[3:])
     assert p.returncode == 0, p.stderr
     assert "continued from the checkpoint at step" in p.stdout
     res = json.loads(p.stdout.strip().splitlines()[-1])
     assert not (out / "checkpoint.npz").exists()
     forces = np.loadtxt(out / "forces.csv", delimiter=",", skiprows=1)
     assert forces.shape == (res["steps"], 4) and np.all(np.diff(forces[:, 0]) > 0)
-    again = _cli(*args[3:])
+    again = spanbo(*args[3:])
     assert again.returncode == 2 and "not empty" in again.stderr
 
 
