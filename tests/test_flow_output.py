@@ -8,9 +8,11 @@ import time
 
 import numpy as np
 import pytest
+from helpers import spanbo
 from vtkmodules.util.numpy_support import vtk_to_numpy
 from vtkmodules.vtkIOXML import vtkXMLImageDataReader, vtkXMLPolyDataReader
 
+from spanbo._solver import plate_points
 from spanbo.flow import FLOW_PVD, PLATE_PVD, SnapshotSeries, read_pvd, uniform_box
 from spanbo.solver import PlateSpec, RunCheckpoint, run_plate
 
@@ -31,25 +33,26 @@ def run(tmp_path_factory, cache):
     return out, res, sim
 
 
-def _read_vti(path):
-    r = vtkXMLImageDataReader()
+def _read(reader, path):
+    """The data set a VTK XML reader reads from ``path`` and its TimeValue."""
+    r = reader()
     r.SetFileName(str(path))
     r.Update()
-    img = r.GetOutput()
+    data = r.GetOutput()
+    return data, vtk_to_numpy(data.GetFieldData().GetArray("TimeValue"))[0]
+
+
+def _read_vti(path):
+    img, t = _read(vtkXMLImageDataReader, path)
     pd = img.GetPointData()
     arrays = {
         pd.GetArrayName(i): vtk_to_numpy(pd.GetArray(i)) for i in range(pd.GetNumberOfArrays())
     }
-    t = vtk_to_numpy(img.GetFieldData().GetArray("TimeValue"))[0]
     return img, arrays, t
 
 
 def _read_vtp(path):
-    r = vtkXMLPolyDataReader()
-    r.SetFileName(str(path))
-    r.Update()
-    poly = r.GetOutput()
-    t = vtk_to_numpy(poly.GetFieldData().GetArray("TimeValue"))[0]
+    poly, t = _read(vtkXMLPolyDataReader, path)
     return poly, vtk_to_numpy(poly.GetPoints().GetData()), t
 
 
@@ -129,6 +132,27 @@ def test_the_plate_file_holds_the_plate_where_the_motion_puts_it(run):
         assert np.abs(normal).max() < 1e-12  # flat
         cells = poly.GetPolys()
         assert cells.GetMaxCellSize() == 4
+        # the solver's own points at the snapshot's time, in its order
+        np.testing.assert_allclose(pts, plate_points(SPEC.case(), tf).reshape(-1, 3), atol=1e-14)
+
+
+@pytest.mark.parametrize("resolution, h", [("quick", 0.08), ("standard", 0.04), ("fine", 0.02)])
+def test_the_binding_lays_the_plate_out_as_the_method_says(resolution, h):
+    # chord 1 from the leading edge at the origin along (cos aoa, -sin aoa, 0), span 2
+    # about z_c(t) = A sin 2kt, round(c / h) + 1 by b / h + 1 points, edges included
+    spec = PlateSpec(A=0.7, k=0.3, resolution=resolution, aoa=20.0)
+    t = 2.1
+    pts = plate_points(spec.case(), t)
+    nc, ns = math.floor(1.0 / h + 0.5) + 1, round(2.0 / h) + 1  # Rust's round: half up
+    assert pts.shape == (ns, nc, 3)
+    a = math.radians(20.0)
+    sc = np.linspace(0.0, 1.0, nc)
+    want = np.empty((ns, nc, 3))
+    want[..., 0], want[..., 1] = sc * math.cos(a), -sc * math.sin(a)
+    want[..., 2] = (np.linspace(-1.0, 1.0, ns) + 0.7 * math.sin(2 * 0.3 * t))[:, None]
+    np.testing.assert_allclose(pts, want, rtol=0, atol=1e-14)
+    with pytest.raises(ValueError, match="aoa"):
+        plate_points({**spec.case(), "aoa": 60.0}, t)
 
 
 def test_an_interrupted_run_keeps_its_snapshots_and_takes_the_rest(run, tmp_path, cache):
@@ -156,18 +180,9 @@ def test_an_interrupted_run_keeps_its_snapshots_and_takes_the_rest(run, tmp_path
         np.testing.assert_allclose(a["velocity"], b["velocity"], rtol=0, atol=1e-6)
 
 
-def _cli(*args):
-    return subprocess.run(
-        [sys.executable, "-m", "spanbo.cli", *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-
-
 def test_evaluate_writes_the_series_and_the_picture(tmp_path, cache):
     out = tmp_path / "ev"
-    p = _cli(
+    p = spanbo(
         "evaluate", "--A", A, "--k", K, "--t-skip", 0.1, "--t-end", 0.3, "--quiet",
         "--out", out, "--snapshot", "--snapshot-every", EVERY, "--picture", "--cache-dir", cache,
     )  # fmt: skip
@@ -180,7 +195,7 @@ def test_evaluate_writes_the_series_and_the_picture(tmp_path, cache):
 
 def test_the_default_interval_is_one_time_unit(tmp_path, cache):
     out = tmp_path / "ev"
-    p = _cli(
+    p = spanbo(
         "evaluate", "--A", A, "--k", K, "--t-skip", 0.1, "--t-end", 1.5, "--quiet",
         "--out", out, "--snapshot", "--cache-dir", cache,
     )  # fmt: skip
@@ -234,7 +249,8 @@ def test_a_plate_campaign_draws_the_flow_at_its_best_point(tmp_path, cache):
     cfg = from_dict({"objective": {"kind": "plate"}, "plots": {"flow_picture": True}})
     camp = Campaign(cfg, tmp_path / "run", progress=False)
     camp.objective.cache_dir = str(cache)
-    camp.objective.t_skip, camp.objective.t_end = 0.1, 0.3  # a short run of the best point
+    camp.objective.case.update(t_skip=0.1, t_end=0.3)  # a short run of the best point
+    assert camp.objective.spec({"A": A, "k": K}) == SPEC  # the force systems in the cache
     camp._flow_picture(SimpleNamespace(best_x={"A": A, "k": K}))
     png = (tmp_path / "run" / "figures" / "flow_best.png").read_bytes()
     assert png.startswith(b"\x89PNG\r\n\x1a\n") and len(png) > 20_000

@@ -28,6 +28,12 @@ def case_spec() -> dict[str, Any]:
     ``resolution``:
     ``{"default": str, "choices": {name: h}, "doc": str}``."""
 
+def plate_points(case: dict[str, Any], t: float) -> npt.NDArray[np.float64]:
+    """The plate's Lagrangian points of ``case`` at time ``t`` as the solver lays them
+    out, in the far field's frame (shifted along z by ``A sin 2kt``): ``(n_span,
+    n_chord, 3)``, chord stations fastest; ``reshape(-1, 3)`` is the solver's order.
+    ValueError for a case the solver cannot run."""
+
 def machine_probe(dgemm_n: int = 1536, copy_mb: int = 256) -> dict[str, Any]:
     """``dgemm_flops``, ``copy_bytes_per_s``, ``simd``, ``threads``."""
 

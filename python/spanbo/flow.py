@@ -5,7 +5,8 @@ box (.vti), the plate as a polygon (.vtp) and ParaView time series of both (.pvd
 of the case `spec`: the cell-centred velocity on the uniform box around the plate
 (spacing h), the vorticity and the Q criterion Q = (|Omega|^2 - |S|^2) / 2 from
 second-order differences of it (the box's outer cells use the stretched cells beyond
-it), and the plate's Lagrangian points. The solver works in the plate's frame, where
+it), and the plate's Lagrangian points (as the solver lays them out,
+`spanbo._solver.plate_points`). The solver works in the plate's frame, where
 the plate never moves; the files place box and plate in the frame of the far field,
 shifted along the span by the motion's displacement z_c(t) = A sin 2kt, so that
 ParaView shows the plate moving. The velocity is the solver's, relative to the plate:
@@ -30,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._solver import plate_points
 from .durable import write_atomic
 
 FLOW_DIR = "flow"
@@ -113,26 +115,6 @@ def _resample(a: np.ndarray, centres, axes) -> np.ndarray:
     return np.stack([map_coordinates(c, coords, order=1) for c in a])
 
 
-def plate_points(spec, h: float, t: float) -> tuple[np.ndarray, float]:
-    """The plate's Lagrangian points at time ``t`` in the frame of the far field, as
-    (n_span, n_chord, 3), and its spanwise displacement z_c(t) = A sin 2kt. The layout
-    is the solver's (`rust/core/src/body.rs`): chord 1 from the leading edge at the
-    origin along (cos aoa, -sin aoa, 0), span 2 centred on z = 0, round(c / h) + 1 by
-    round(b / h) + 1 points with points on the edges."""
-    chord, span = 1.0, 2.0
-    nc = math.floor(chord / h + 0.5) + 1  # Rust's round(): half away from zero
-    ns = math.floor(span / h + 0.5) + 1
-    a = math.radians(spec.aoa)
-    dz = spec.A * math.sin(2.0 * spec.k * t)
-    sc = np.linspace(0.0, chord, nc)
-    z = np.linspace(-0.5 * span, 0.5 * span, ns) + dz
-    pts = np.empty((ns, nc, 3))
-    pts[..., 0] = sc * math.cos(a)
-    pts[..., 1] = -sc * math.sin(a)
-    pts[..., 2] = z[:, None]
-    return pts, dz
-
-
 def flow_box(sim, spec, region=None) -> FlowBox:
     """Velocity, vorticity, Q and the plate from ``sim`` (a run of the PlateSpec
     ``spec``) at its current time: on the
@@ -164,10 +146,8 @@ def flow_box(sim, spec, region=None) -> FlowBox:
         axes = [lo[d] + h * np.arange(counts[d]) for d in range(3)]
         vel, vort, q = (_resample(a, sub, axes) for a in (vel, vort, q))
         origin = lo.copy()
-    plate, dz = plate_points(spec, h, float(sim.time))
-    want = int(sim.setup_info()["points"])
-    if plate.shape[0] * plate.shape[1] != want:  # pragma: no cover - another body layout
-        raise ValueError(f"plate: {plate.shape[:2]} points here, the solver has {want}")
+    plate = plate_points(spec.case(), float(sim.time))
+    dz = 0.5 * (plate[0, 0, 2] + plate[-1, 0, 2])  # the span's ends are +-b/2 about z_c(t)
     origin[2] += dz
     return FlowBox(
         time=float(sim.time),

@@ -133,6 +133,9 @@ pub struct Body {
     pub spacings: Vec<f64>,
     /// Axis-aligned box `(lo, hi)` holding the shape.
     pub bounds: ([f64; 3], [f64; 3]),
+    /// The points as a lattice `[rows, columns]` (for the plate `[span, chord]`: point
+    /// `j * columns + i` is chord station `i` of span station `j`).
+    pub lattice: [usize; 2],
 }
 
 impl Body {
@@ -182,6 +185,7 @@ impl Body {
             h,
             spacings: vec![dc, ds],
             bounds: plate.bounding_box(),
+            lattice: [ns, nc],
         })
     }
 

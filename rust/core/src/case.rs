@@ -411,6 +411,20 @@ impl PlateCase {
         Ok(Body::flat_plate(&self.plate(), self.domain.h)?)
     }
 
+    /// The body's points at time `t` in the frame of the far field at rest along the
+    /// span: the solver's points (in the plate's frame, where they never move) shifted
+    /// along z by the displacement `z_c(t)`.
+    pub fn body_at(&self, t: f64) -> Result<Body, CaseError> {
+        let mut body = self.body()?;
+        let dz = self.motion().displacement(t);
+        for p in &mut body.points {
+            p[2] += dz;
+        }
+        body.bounds.0[2] += dz;
+        body.bounds.1[2] += dz;
+        Ok(body)
+    }
+
     /// The grid: the domain with its uniform box grown to hold the plate and its
     /// delta-function support.
     pub fn grid(&self) -> Result<Grid, CaseError> {
@@ -784,6 +798,27 @@ impl PlateRun {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_body_at_a_time_is_the_solvers_body_shifted_by_the_displacement() {
+        let c = PlateCase::new(0.8, 0.6, Resolution::Quick);
+        let fixed = c.body().unwrap();
+        let [ns, nc] = fixed.lattice;
+        assert_eq!(ns * nc, fixed.n_points());
+        assert_eq!([ns, nc], [26, 14]); // h = 0.08: 2 / h + 1 by round(12.5) + 1
+        let t = 1.3;
+        let dz = 0.8 * (2.0 * 0.6 * t).sin();
+        let moved = c.body_at(t).unwrap();
+        for (p, q) in fixed.points.iter().zip(&moved.points) {
+            assert_eq!([p[0], p[1]], [q[0], q[1]]);
+            assert!((q[2] - p[2] - dz).abs() < 1e-15);
+        }
+        // point j * nc + i: chord station i of span station j
+        let (first, last) = (moved.points[0], moved.points[nc - 1]);
+        assert!((first[2] - last[2]).abs() < 1e-15 && (last[0] - first[0]) > 0.9);
+        assert!((moved.points[nc][2] - first[2] - 2.0 / (ns - 1) as f64).abs() < 1e-12);
+        assert_eq!(c.body_at(0.0).unwrap().points, fixed.points);
+    }
 
     #[test]
     fn averaging_rule_uses_whole_periods() {

@@ -41,6 +41,10 @@ impl Motion {
             ..Default::default()
         }
     }
+    /// The plate's spanwise displacement `z_c(t) = A sin(2 k t)`.
+    pub fn displacement(&self, t: f64) -> f64 {
+        self.amplitude * (2.0 * self.k * t).sin()
+    }
     /// The plate's spanwise velocity `w_p(t) = 2 A k cos(2 k t)`.
     pub fn plate_velocity(&self, t: f64) -> f64 {
         2.0 * self.amplitude * self.k * (2.0 * self.k * t).cos()

@@ -20,7 +20,7 @@
 //! alone against 54 and 57 s with a second one beside it when called directly; 55 and
 //! 52 s alone, 48 and 52 s side by side, through the pool.
 
-use numpy::{PyArray1, PyReadonlyArray1};
+use numpy::{PyArray1, PyArray3, PyArrayMethods, PyReadonlyArray1};
 use pyo3::create_exception;
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
@@ -36,6 +36,16 @@ use spanbo_core::ib::IbError;
 use spanbo_core::interrupt;
 use spanbo_core::params::Resolution;
 use spanbo_core::simulation::FluidState;
+
+/// A new dict of `key => value` pairs (each value anything pyo3 converts); `?` on a
+/// failed insertion, so only inside a function returning `PyResult`.
+macro_rules! dict {
+    ($py:expr; $($key:expr => $value:expr),+ $(,)?) => {{
+        let d = PyDict::new($py);
+        $(d.set_item($key, $value)?;)+
+        d
+    }};
+}
 
 create_exception!(
     _solver,
@@ -138,25 +148,27 @@ fn case_from(d: &Bound<'_, PyDict>) -> PyResult<PlateCase> {
 fn case_spec(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
     let d = PyDict::new(py);
     for l in LIMITS {
-        let e = PyDict::new(py);
-        e.set_item("default", l.default)?;
-        e.set_item("min", l.min)?;
-        e.set_item("max", l.max)?;
-        e.set_item("min_open", l.min_open)?;
-        e.set_item("integer", l.integer)?;
-        e.set_item("unit", l.unit)?;
-        e.set_item("doc", l.doc)?;
-        e.set_item("rule", l.rule())?;
+        let e = dict![py;
+            "default" => l.default,
+            "min" => l.min,
+            "max" => l.max,
+            "min_open" => l.min_open,
+            "integer" => l.integer,
+            "unit" => l.unit,
+            "doc" => l.doc,
+            "rule" => l.rule(),
+        ];
         d.set_item(l.name, e)?;
     }
-    let r = PyDict::new(py);
-    r.set_item("default", RESOLUTION.name())?;
     let choices = PyDict::new(py);
     for p in Resolution::ALL {
         choices.set_item(p.name(), p.h())?;
     }
-    r.set_item("choices", choices)?;
-    r.set_item("doc", "grid preset: the uniform spacing h around the plate")?;
+    let r = dict![py;
+        "default" => RESOLUTION.name(),
+        "choices" => choices,
+        "doc" => "grid preset: the uniform spacing h around the plate",
+    ];
     d.set_item("resolution", r)?;
     Ok(d)
 }
@@ -306,10 +318,7 @@ impl PlateSimulation {
             cell.lock().unwrap_or_else(|e| e.into_inner()).advance(n)
         })
         .map_err(to_py)?;
-        let d = PyDict::new(py);
-        d.set_item("time", info.time)?;
-        d.set_item("cfl", info.cfl)?;
-        Ok(d)
+        Ok(dict![py; "time" => info.time, "cfl" => info.cfl])
     }
 
     #[getter]
@@ -335,32 +344,33 @@ impl PlateSimulation {
 
     /// Setup facts: cells, dt, points, t_end, total_steps, setup seconds, from_cache.
     fn setup_info<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let s = self.lock().setup;
-        let d = PyDict::new(py);
-        d.set_item("cells", s.cells.to_vec())?;
-        d.set_item("n_cells", s.cells.iter().product::<usize>())?;
-        d.set_item("dt", s.dt)?;
-        d.set_item("points", s.points)?;
-        d.set_item("t_end", s.t_end)?;
-        d.set_item("total_steps", s.total_steps)?;
-        d.set_item("fluid_setup_s", s.fluid_setup_s)?;
-        d.set_item("ib_setup_s", s.ib_setup_s)?;
-        d.set_item("from_cache", s.from_cache)?;
-        d.set_item("h", self.lock().case.domain.h)?;
-        d.set_item("t_skip", self.lock().case.t_skip)?;
-        d.set_item("periods", self.lock().case.periods())?;
-        Ok(d)
+        let run = self.lock();
+        let s = run.setup;
+        Ok(dict![py;
+            "cells" => s.cells.to_vec(),
+            "n_cells" => s.cells.iter().product::<usize>(),
+            "dt" => s.dt,
+            "points" => s.points,
+            "t_end" => s.t_end,
+            "total_steps" => s.total_steps,
+            "fluid_setup_s" => s.fluid_setup_s,
+            "ib_setup_s" => s.ib_setup_s,
+            "from_cache" => s.from_cache,
+            "h" => run.case.domain.h,
+            "t_skip" => run.case.t_skip,
+            "periods" => run.case.periods(),
+        ])
     }
 
     /// Force histories: `t`, `cd`, `cl`, `cs` as numpy arrays.
     fn history<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let (t, [cd, cl, cs]) = self.lock().history();
-        let d = PyDict::new(py);
-        d.set_item("t", PyArray1::from_vec(py, t))?;
-        d.set_item("cd", PyArray1::from_vec(py, cd))?;
-        d.set_item("cl", PyArray1::from_vec(py, cl))?;
-        d.set_item("cs", PyArray1::from_vec(py, cs))?;
-        Ok(d)
+        Ok(dict![py;
+            "t" => PyArray1::from_vec(py, t),
+            "cd" => PyArray1::from_vec(py, cd),
+            "cl" => PyArray1::from_vec(py, cl),
+            "cs" => PyArray1::from_vec(py, cs),
+        ])
     }
 
     /// Period means over the averaging window: `cd, cl, cs, power, pf` (None when
@@ -368,12 +378,6 @@ impl PlateSimulation {
     /// per-period means and the period-to-period change.
     fn summary<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let s = self.lock().summary().map_err(to_py)?;
-        let d = PyDict::new(py);
-        d.set_item("cd", s.cd)?;
-        d.set_item("cl", s.cl)?;
-        d.set_item("cs", s.cs)?;
-        d.set_item("power", s.power)?;
-        d.set_item("pf", s.pf.value())?;
         let why = match s.pf {
             PowerFactor::Value(_) => None,
             PowerFactor::NegativeLift { cl } => Some(format!("negative mean lift {cl:.4}")),
@@ -381,32 +385,39 @@ impl PlateSimulation {
                 Some(format!("mean drag + power = {denominator:.4} <= 0"))
             }
         };
-        d.set_item("pf_undefined", why)?;
-        d.set_item("t0", s.t0)?;
-        d.set_item("t1", s.t1)?;
-        d.set_item("period", s.period)?;
-        d.set_item("n_periods", s.n_periods)?;
         let periods = PyList::empty(py);
         for w in &s.periods {
-            let p = PyDict::new(py);
-            p.set_item("t0", w.t0)?;
-            p.set_item("t1", w.t1)?;
-            p.set_item("cd", w.cd)?;
-            p.set_item("cl", w.cl)?;
-            p.set_item("cs", w.cs)?;
-            p.set_item("power", w.power)?;
-            p.set_item("pf", w.pf().value())?;
-            periods.append(p)?;
+            periods.append(dict![py;
+                "t0" => w.t0,
+                "t1" => w.t1,
+                "cd" => w.cd,
+                "cl" => w.cl,
+                "cs" => w.cs,
+                "power" => w.power,
+                "pf" => w.pf().value(),
+            ])?;
         }
-        d.set_item("windows", periods)?;
-        let c = PyDict::new(py);
-        c.set_item("cd", s.change.cd)?;
-        c.set_item("cl", s.change.cl)?;
-        c.set_item("denominator", s.change.denominator)?;
-        c.set_item("pf", s.change.pf)?;
-        c.set_item("max", s.change.max())?;
-        d.set_item("period_change", c)?;
-        Ok(d)
+        let change = dict![py;
+            "cd" => s.change.cd,
+            "cl" => s.change.cl,
+            "denominator" => s.change.denominator,
+            "pf" => s.change.pf,
+            "max" => s.change.max(),
+        ];
+        Ok(dict![py;
+            "cd" => s.cd,
+            "cl" => s.cl,
+            "cs" => s.cs,
+            "power" => s.power,
+            "pf" => s.pf.value(),
+            "pf_undefined" => why,
+            "t0" => s.t0,
+            "t1" => s.t1,
+            "period" => s.period,
+            "n_periods" => s.n_periods,
+            "windows" => periods,
+            "period_change" => change,
+        ])
     }
 
     /// The factorised force systems: a list of `(key, FactorData)` for an on-disk
@@ -424,16 +435,16 @@ impl PlateSimulation {
     /// (n x 3, flat).
     fn checkpoint<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let cp = self.lock().checkpoint();
-        let d = PyDict::new(py);
-        d.set_item("s", PyArray1::from_vec(py, cp.fluid.s))?;
-        d.set_item("n_prev", PyArray1::from_vec(py, cp.fluid.n_prev))?;
-        d.set_item("has_prev", cp.fluid.has_prev)?;
-        d.set_item("time", cp.fluid.time)?;
-        d.set_item("step", cp.fluid.step)?;
-        d.set_item("t", PyArray1::from_vec(py, cp.t))?;
         let flat: Vec<f64> = cp.force.iter().flatten().copied().collect();
-        d.set_item("force", PyArray1::from_vec(py, flat))?;
-        Ok(d)
+        Ok(dict![py;
+            "s" => PyArray1::from_vec(py, cp.fluid.s),
+            "n_prev" => PyArray1::from_vec(py, cp.fluid.n_prev),
+            "has_prev" => cp.fluid.has_prev,
+            "time" => cp.fluid.time,
+            "step" => cp.fluid.step,
+            "t" => PyArray1::from_vec(py, cp.t),
+            "force" => PyArray1::from_vec(py, flat),
+        ])
     }
 
     /// Continues from what `checkpoint()` returned for a run of the same case (the
@@ -476,10 +487,10 @@ impl PlateSimulation {
     /// `spanbo_core::probe`.
     fn step_cost<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let c = self.lock().step_cost();
-        let d = PyDict::new(py);
-        d.set_item("transform_flops", c.transform_flops)?;
-        d.set_item("stream_bytes", c.stream_bytes)?;
-        Ok(d)
+        Ok(dict![py;
+            "transform_flops" => c.transform_flops,
+            "stream_bytes" => c.stream_bytes,
+        ])
     }
 
     /// `max |D u|` over the cells: zero to round-off.
@@ -531,12 +542,30 @@ fn machine_probe<'py>(
             rayon::current_num_threads(),
         )
     });
-    let d = PyDict::new(py);
-    d.set_item("dgemm_flops", g)?;
-    d.set_item("copy_bytes_per_s", c)?;
-    d.set_item("simd", spanbo_core::simd::width_name())?;
-    d.set_item("threads", t)?;
-    Ok(d)
+    Ok(dict![py;
+        "dgemm_flops" => g,
+        "copy_bytes_per_s" => c,
+        "simd" => spanbo_core::simd::width_name(),
+        "threads" => t,
+    ])
+}
+
+/// The plate's Lagrangian points of `case` (a dict, see `case_spec()`) at time `t`, as
+/// the solver lays them out, in the frame of the far field at rest along the span (the
+/// solver's points, fixed in the plate's frame, shifted along z by `A sin 2kt`): an
+/// array `(n_span, n_chord, 3)`, chord stations varying fastest, whose
+/// `reshape(-1, 3)` is the solver's point order. Raises ValueError for a case the
+/// solver cannot run.
+#[pyfunction]
+fn plate_points<'py>(
+    py: Python<'py>,
+    case: &Bound<'_, PyDict>,
+    t: f64,
+) -> PyResult<Bound<'py, PyArray3<f64>>> {
+    let body = case_from(case)?.body_at(t).map_err(to_py)?;
+    let [rows, cols] = body.lattice;
+    let flat: Vec<f64> = body.points.iter().flatten().copied().collect();
+    PyArray1::from_vec(py, flat).reshape([rows, cols, 3])
 }
 
 /// Asks the simulation running in this process to stop at its next check (between
@@ -558,6 +587,7 @@ fn clear_stop() {
 fn _solver(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(machine_probe, m)?)?;
     m.add_function(wrap_pyfunction!(case_spec, m)?)?;
+    m.add_function(wrap_pyfunction!(plate_points, m)?)?;
     m.add_function(wrap_pyfunction!(request_stop, m)?)?;
     m.add_function(wrap_pyfunction!(clear_stop, m)?)?;
     m.add("__version__", spanbo_core::VERSION)?;
