@@ -49,3 +49,16 @@ def killed_mid_run(cfg: Path, out: Path, delay: float) -> int:
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     return len(read_rows(out / "history.csv")) if (out / "history.csv").exists() else 0
+
+
+def optimize(cfg: Path, out: Path, *extra):
+    """``spanbo optimize CFG --out OUT --quiet`` in this process (click's runner, the
+    modules already imported); its exit code 0 asserted."""
+    from click.testing import CliRunner
+
+    from spanbo.cli import main
+
+    argv = ["optimize", str(cfg), "--out", str(out), "--quiet", *map(str, extra)]
+    r = CliRunner().invoke(main, argv)
+    assert r.exit_code == 0, (r.output, r.stderr, r.exception)
+    return r

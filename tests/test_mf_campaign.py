@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
-from helpers import ROOT, killed_mid_run, python
+from helpers import ROOT, killed_mid_run, optimize, python
 
 from spanbo.cli import main
 from spanbo.config import ConfigError, from_dict
@@ -38,12 +38,6 @@ def command_config(problem="forrester-mf", extra="", fidelity="", levels=("low",
         + ("" if levels is None else "levels = [" + ", ".join(f"'{v}'" for v in levels) + "]\n")
         + fidelity
     )
-
-
-def optimize(cfg: Path, out: Path, *extra):
-    r = CliRunner().invoke(main, ["optimize", str(cfg), "--out", str(out), "--quiet", *extra])
-    assert r.exit_code == 0, (r.output, r.stderr, r.exception)
-    return r
 
 
 def rows_of(d: Path):
