@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import ROOT, killed_mid_run, optimize, spanbo
+from helpers import ROOT, killed_mid_run, spanbo
 
 TIMING = {"wall_s", "started", "finished"}
 
@@ -183,14 +183,14 @@ def test_resume_after_sigkill_equals_an_uninterrupted_run(tmp_path):
     )
     cfg = _write(tmp_path, "c.toml", text)
     ref = tmp_path / "ref"
-    optimize(cfg, ref)  # in this process: the driver killed is a child
+    spanbo("optimize", cfg, "--out", ref, "--quiet", check=True)
     expected = _rows(ref)
     assert len(expected) == 20
     rng = np.random.default_rng(11)
     for trial in range(3):
         out = tmp_path / f"killed{trial}"
         partial = killed_mid_run(cfg, out, float(rng.uniform(0.0, 1.5)))
-        optimize(cfg, out)
+        spanbo("optimize", cfg, "--out", out, "--quiet", check=True)
         got = _rows(out)
         assert got == expected, f"trial {trial}: killed after {partial} rows"
         print(f"trial {trial}: killed after {partial} of {len(expected)} rows")
@@ -223,12 +223,12 @@ def test_resume_after_sigkill_with_two_workers_equals_an_uninterrupted_run(tmp_p
     cfg = _write(tmp_path, "c.toml", tomli_w.dumps(doc))
     keep = lambda rows: [{k: v for k, v in r.items() if k != "info"} for r in rows]  # noqa: E731
     ref = tmp_path / "ref"
-    optimize(cfg, ref)  # in this process: the driver killed is a child
+    spanbo("optimize", cfg, "--out", ref, "--quiet", check=True)
     expected = keep(_rows(ref))
     assert [r["id"] for r in expected] == [str(i) for i in range(11)]
     rng = np.random.default_rng(3)
     for trial in range(2):
         out = tmp_path / f"killed{trial}"
         partial = killed_mid_run(cfg, out, float(rng.uniform(0.3, 2.0)))
-        optimize(cfg, out)
+        spanbo("optimize", cfg, "--out", out, "--quiet", check=True)
         assert keep(_rows(out)) == expected, f"trial {trial}: killed after {partial} rows"

@@ -806,7 +806,7 @@ mod tests {
         let [ns, nc] = fixed.lattice;
         assert_eq!(ns * nc, fixed.n_points());
         assert_eq!([ns, nc], [26, 14]); // h = 0.08: 2 / h + 1 by round(12.5) + 1
-        let t = 1.3;
+        let t: f64 = 1.3;
         let dz = 0.8 * (2.0 * 0.6 * t).sin();
         let moved = c.body_at(t).unwrap();
         for (p, q) in fixed.points.iter().zip(&moved.points) {
