@@ -121,11 +121,11 @@ def test_a_newline_in_a_command_and_a_non_ascii_name_round_trip_through_toml(tmp
     assert load(p) == cfg
 
 
-def test_the_default_preset_is_the_seed_method_and_owns_the_defaults():
+def test_the_study_s_problems_default_to_the_seed_method_which_owns_the_defaults():
     from spanbo.config import OptimizerConfig
-    from spanbo.defaults import METHOD, PRESETS
+    from spanbo.defaults import PRESETS, SEED_METHOD
 
-    assert METHOD == "seed"
+    assert SEED_METHOD == "seed"
     o = from_dict({}).optimizer
     assert o.method == "seed" and o == OptimizerConfig()
     assert {k: getattr(o, k) for k in PRESETS["seed"]} == PRESETS["seed"]
@@ -136,10 +136,56 @@ def test_the_default_preset_is_the_seed_method_and_owns_the_defaults():
         "prior_mean": "data",
         "restarts": 5,
         "noise": 0.0,
+        "priors": False,
+        "warp": "none",
         "margin_units": "standardised",
         "eta": 4.0,
         "memory": 0.7,
     }
+    for kind in ("plate", "branin", "hartmann3", "hartmann6"):
+        assert from_dict({"objective": {"kind": kind}}).optimizer.method == "seed"
+
+
+def _command(**extra):
+    return {
+        "objective": {"kind": "command", "command": "true {x}"},
+        "variables": {"x": [0.0, 1.0]},
+        **extra,
+    }
+
+
+def test_a_user_objective_defaults_to_the_robust_preset():
+    from spanbo.defaults import METHOD, PRESETS
+
+    assert METHOD == "robust"
+    o = from_dict(_command()).optimizer
+    assert o.method == "robust"
+    assert {k: getattr(o, k) for k in PRESETS["robust"]} == PRESETS["robust"]
+    assert (o.kernel, o.ard, o.priors, o.warp) == ("matern52", True, True, "yeo-johnson")
+    assert from_dict(_command(optimizer={"method": "robust"})) == from_dict(_command())
+    # named, the seed preset is the study's method exactly, for a command too
+    seed = from_dict(_command(optimizer={"method": "seed"})).optimizer
+    assert seed == from_dict({}).optimizer
+    # and a key set by the configuration wins over the preset
+    assert from_dict(_command(optimizer={"warp": "none"})).optimizer.warp == "none"
+    assert from_dict({"optimizer": {"method": "robust"}}).optimizer.warp == "yeo-johnson"
+
+
+def test_a_multi_fidelity_campaign_keeps_the_seed_preset_and_refuses_a_warp():
+    mf = _command(fidelity={"levels": ["lo", "hi"], "budget": 10, "prior_costs": [0.1, 1]})
+    mf["objective"]["command"] = "true {x} {fidelity}"
+    assert from_dict(mf).optimizer.method == "seed"
+    mf["optimizer"] = {"warp": "yeo-johnson"}
+    assert _err(mf).startswith("optimizer.warp: not available with [fidelity]")
+    mf["optimizer"] = {"method": "robust", "warp": "none"}
+    assert _err(mf).startswith("optimizer.priors: not available with [fidelity]")
+
+
+def test_an_unknown_warp_is_refused_naming_the_key():
+    assert _err({"optimizer": {"warp": "box-cox"}}).startswith(
+        "optimizer.warp: must be 'none' or 'yeo-johnson'"
+    )
+    assert _err({"optimizer": {"priors": "yes"}}).startswith("optimizer.priors:")
 
 
 def test_a_preset_fills_only_the_keys_a_config_leaves_out(monkeypatch):
@@ -152,8 +198,8 @@ def test_a_preset_fills_only_the_keys_a_config_leaves_out(monkeypatch):
 
 
 def test_an_unknown_preset_is_refused_naming_the_key():
-    assert _err({"optimizer": {"method": "robust"}}).startswith(
-        "optimizer.method: unknown method 'robust' (one of seed)"
+    assert _err({"optimizer": {"method": "fast"}}).startswith(
+        "optimizer.method: unknown method 'fast' (one of seed, robust)"
     )
     assert _err({"optimizer": {"method": 1}}).startswith("optimizer.method: must be a string")
 

@@ -91,3 +91,34 @@ def test_duplicate_points_fit_without_error():
     y = np.array([1.0, 1.0, 0.3, -0.2])
     gp = GaussianProcess(bounds, GPSettings(noise=1e-8)).fit(x, y, np.random.default_rng(0))
     assert np.all(np.isfinite(gp.predict(np.array([[0.3]]))[0]))
+
+
+@pytest.mark.parametrize(
+    "settings",
+    [
+        GPSettings(priors=True),
+        GPSettings(kernel="matern52", ard=True, priors=True),
+        GPSettings(kernel="matern52", ard=True, priors=True, noise=0.01),
+    ],
+)
+def test_the_map_objective_and_its_gradient_match_finite_differences(settings):
+    bounds, x, y, rng = _data(n=14, d=3)
+    gp = GaussianProcess(bounds, settings)
+    u = gp.to_unit(x)
+    z = (y - y.mean()) / y.std()
+    ml = GaussianProcess(bounds, GPSettings(**{**settings.__dict__, "priors": False}))
+    for _ in range(3):
+        b = gp._theta_bounds()
+        theta = np.array([rng.uniform(lo, hi) for lo, hi in b])
+        if settings.noise is None:
+            theta[-1] = max(theta[-1], np.log(1e-2))
+        f, g = gp._neg_lml(theta, u, z)
+        fd = approx_fprime(theta, lambda t: gp._neg_lml(t, u, z)[0], 1e-6)
+        assert np.allclose(g, fd, rtol=1e-4, atol=1e-4), (g, fd)
+        # the penalty is the negative log density of the priors, by hand
+        nl = 3 if settings.ard else 1
+        loc = np.sqrt(2.0) + 0.5 * np.log(3)
+        pen = 0.5 * np.sum((theta[:nl] - loc) ** 2) / 3.0
+        if settings.noise is None:
+            pen += 0.5 * (2.0 * theta[-1] + 4.0) ** 2
+        assert f - ml._neg_lml(theta, u, z)[0] == pytest.approx(pen, rel=1e-12)

@@ -231,3 +231,38 @@ def test_results_told_in_proposal_order_give_one_history_for_every_arrival_order
     # told as they arrive, the same arrival orders give different histories
     told = [_shuffled_history("arrival", workers, seed) for seed in range(4)]
     assert len({tuple(sorted(r)) for r in told}) > 1
+
+
+def test_the_robust_preset_resumes_exactly_and_reports_in_the_objective_s_units():
+    cfg = _cfg(method="robust", restarts=1)
+    assert (cfg.optimizer.warp, cfg.optimizer.priors) == ("yeo-johnson", True)
+    full = _drive(Optimizer(cfg), 12)
+    opt = Optimizer(cfg)
+    first = _drive(opt, 11)
+    state = json.loads(json.dumps(opt.state()))
+    opt2 = Optimizer(cfg)
+    opt2.load_state(state)
+    assert first + _drive(opt2, 1) == full
+    # the GP models warped values; the predicted optimum is back in cosine's units,
+    # near the best observation (the maximum is 0.2)
+    gp = opt2.gp()
+    assert gp.warp is not None and gp.warp.lam != 1.0
+    x, mean, sd = opt2.predicted_optimum()
+    _, best = opt2.best()
+    work, _ = gp.predict(x[None, :])
+    assert mean == pytest.approx(float(gp.from_work(work)[0]), rel=1e-12)
+    assert mean != pytest.approx(float(work[0]), rel=1e-3)  # the warp is not the identity
+    y = opt2.data()[1]
+    assert y.min() <= mean <= best + 3 * sd
+
+
+def test_under_a_warp_pending_points_and_the_incumbent_are_in_working_units():
+    opt = Optimizer(_cfg(method="robust", iterations=3, restarts=1))
+    _drive(opt, 10)
+    a = opt.ask()
+    gp, fantasies = opt._fantasy_gp()
+    # the believed value of the pending point is the posterior mean there, in the
+    # working units the acquisitions use
+    assert fantasies[0] == pytest.approx(opt.gp().predict(np.array([a.x]))[0][0], rel=1e-9)
+    b = opt.ask()
+    assert a.x != b.x

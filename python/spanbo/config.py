@@ -15,18 +15,19 @@ from typing import Any, get_args, get_origin, get_type_hints
 
 from .acquisition import DEFAULT_PORTFOLIO, portfolio
 from .defaults import (
-    METHOD,
     PRESETS,
     RESOLUTION,
     RESOLUTIONS,
+    SEED_METHOD,
     design_cover,
+    method_for,
     plate_bounds,
     plate_default,
     rule,
     within,
 )
 
-_SEED = PRESETS[METHOD]
+_SEED = PRESETS[SEED_METHOD]
 
 
 MF_KINDS = ("forrester-mf", "branin-mf", "hartmann3-mf")
@@ -129,9 +130,10 @@ class DesignConfig:
 @dataclass(frozen=True)
 class OptimizerConfig:
     """``method`` names a preset (defaults.PRESETS) that fills the keys it names which
-    the configuration leaves out; the defaults here are the default preset's."""
+    the configuration leaves out (``from_dict`` picks the objective's default preset,
+    defaults.method_for); the defaults here are the "seed" preset's."""
 
-    method: str = METHOD
+    method: str = SEED_METHOD
     iterations: int = 15
     max_evaluations: int = 0  # 0 = no limit beyond iterations
     max_wall_s: float = 0.0  # 0 = no limit
@@ -141,6 +143,8 @@ class OptimizerConfig:
     prior_mean: str = _SEED["prior_mean"]
     restarts: int = _SEED["restarts"]
     noise: float = _SEED["noise"]  # fixed noise std (standardised units); 0 = fitted
+    priors: bool = _SEED["priors"]  # MAP with the GP's priors instead of ML-II
+    warp: str = _SEED["warp"]  # output warp before standardisation: none or yeo-johnson
     margin_units: str = _SEED["margin_units"]
     eta: float = _SEED["eta"]
     memory: float = _SEED["memory"]
@@ -163,6 +167,7 @@ class OptimizerConfig:
         _check(self.kernel in ("se", "matern52"), f"{p}.kernel", "must be 'se' or 'matern52'")
         _check(self.prior_mean in ("data", "ml"), f"{p}.prior_mean", "must be 'data' or 'ml'")
         _check(0 <= self.restarts <= 100, f"{p}.restarts", "must be in [0, 100]")
+        _check(self.warp in ("none", "yeo-johnson"), f"{p}.warp", "must be 'none' or 'yeo-johnson'")
         _check(
             0 <= self.noise <= MAX_NOISE,
             f"{p}.noise",
@@ -457,15 +462,17 @@ def _section(cls, raw: Any, name: str):
     return obj
 
 
-def _with_preset(raw: dict[str, Any]) -> dict[str, Any]:
-    """The optimizer table with its preset's values for the keys it leaves out."""
-    method = _coerce("optimizer.method", raw.get("method", METHOD), str)
+def _with_preset(raw: dict[str, Any], kind: str, multi_fidelity: bool) -> dict[str, Any]:
+    """The optimizer table with its preset's values for the keys it leaves out (the
+    preset it names, else the default of an objective of ``kind``)."""
+    default = method_for(kind, multi_fidelity)
+    method = _coerce("optimizer.method", raw.get("method", default), str)
     _check(
         method in PRESETS,
         "optimizer.method",
         f"unknown method {_short(method)} (one of " + ", ".join(PRESETS) + ")",
     )
-    return {**PRESETS[method], **raw}
+    return {**PRESETS[method], "method": method, **raw}
 
 
 def _variables(raw: Any) -> tuple[tuple[str, float, float], ...]:
@@ -510,12 +517,20 @@ def from_dict(raw: dict[str, Any]) -> Config:
         kw["seed"] = _coerce("seed", raw["seed"], int)
         _check(kw["seed"] >= 0, "seed", "must be >= 0")
     for name, cls in SECTIONS.items():
-        if name in raw:
-            sec = raw[name]
-            if name == "optimizer" and isinstance(sec, dict):
-                sec = _with_preset(sec)
-            kw[name] = _section(cls, sec, name)
+        if name in raw and name != "optimizer":
+            kw[name] = _section(cls, raw[name], name)
     obj = kw.get("objective", ObjectiveConfig())
+    sec = raw.get("optimizer", {})
+    fid = kw.get("fidelity", FidelityConfig())
+    kw["optimizer"] = _section(
+        OptimizerConfig,
+        _with_preset(sec, obj.kind, fid.on) if isinstance(sec, dict) else sec,
+        "optimizer",
+    )
+    if fid.on:
+        o = kw["optimizer"]
+        _check(o.warp == "none", "optimizer.warp", "not available with [fidelity]")
+        _check(not o.priors, "optimizer.priors", "not available with [fidelity]")
     if "variables" in raw:
         kw["variables"] = _variables(raw["variables"])
     else:

@@ -66,12 +66,19 @@ def rule(name: str) -> str:
 DEFAULT_NAME = "paper-quick"
 
 # Optimiser presets. A preset gives the optimizer keys it names the values a
-# configuration does not set itself; config.py's OptimizerConfig takes the default
-# preset's values as its defaults. "seed": the study's method exactly (the isotropic
-# squared-exponential GP, a constant prior mean at the sample mean, hyperparameters by
-# maximum likelihood with fitted noise, the nine-member hedge with eta = 4 and memory
-# 0.7, PI/EI margins in standardised units).
-METHOD = "seed"
+# configuration does not set itself; config.py's OptimizerConfig takes the "seed"
+# preset's values as its defaults.
+# "seed": the study's method exactly (the isotropic squared-exponential GP, a constant
+# prior mean at the sample mean, hyperparameters by maximum likelihood with fitted
+# noise, the nine-member hedge with eta = 4 and memory 0.7, PI/EI margins in
+# standardised units). The study's problems and the shipped configs use it.
+# "robust": chosen by the benchmark suite (README, Benchmark suite) for objectives
+# nobody tuned it for: Matern 5/2 with one length scale per dimension, MAP with
+# the dimension-scaled priors (gp.py), the observations Yeo-Johnson warped before
+# standardisation (warping.py); the same nine-member hedge.
+SEED_METHOD = "seed"
+METHOD = "robust"  # the default for a user's objective: kind = "command" or "python"
+USER_KINDS = ("command", "python")
 PRESETS: dict[str, dict] = {
     "seed": {
         "kernel": "se",
@@ -79,11 +86,34 @@ PRESETS: dict[str, dict] = {
         "prior_mean": "data",
         "restarts": 5,
         "noise": 0.0,
+        "priors": False,
+        "warp": "none",
+        "margin_units": "standardised",
+        "eta": 4.0,
+        "memory": 0.7,
+    },
+    "robust": {
+        "kernel": "matern52",
+        "ard": True,
+        "prior_mean": "data",
+        "restarts": 5,
+        "noise": 0.0,
+        "priors": True,
+        "warp": "yeo-johnson",
         "margin_units": "standardised",
         "eta": 4.0,
         "memory": 0.7,
     },
 }
+
+
+def method_for(kind: str, multi_fidelity: bool = False) -> str:
+    """The preset an objective of ``kind`` gets when the configuration names none:
+    "robust" for a user's single-fidelity objective (a command, a Python function),
+    "seed" for the study's problems (the plate, the analytic check problems) and for
+    multi-fidelity campaigns (whose surrogate has no output warp or priors)."""
+    return METHOD if kind in USER_KINDS and not multi_fidelity else SEED_METHOD
+
 
 DEFAULT_TOML = """
 seed = 0

@@ -8,9 +8,19 @@ observations q:
     mean = m* + K*^T (K + sigma^2 I)^-1 (q - m)
     cov  = (K** + sigma^2 I) - K*^T (K + sigma^2 I)^-1 K*
 
-Inputs are scaled to the unit box, outputs standardised; hyperparameters maximise the
-log marginal likelihood (L-BFGS-B with analytic gradients, several restarts). The
-Cholesky factor is computed with jitter escalation; no matrix is ever inverted.
+Inputs are scaled to the unit box, outputs standardised (optionally warped first,
+warping.py); hyperparameters maximise the log marginal likelihood (ML-II) or, with
+``priors``, the log posterior (MAP): log l_d ~ N(sqrt(2) + log(d) / 2, 3) for every
+length scale, the prior scaled with the dimension of Hvarfner et al. (2024) that
+BoTorch uses by default, and log sigma^2 ~ N(-4, 1) for the noise variance (L-BFGS-B
+with analytic gradients, several restarts). The Cholesky factor is computed with jitter
+escalation; no matrix is ever inverted.
+
+With an output warp the GP models the warped observations; ``predict`` and
+``predict_with_grad`` give the posterior in working units, y_mean + y_std * z with z
+the standardised warped value (the objective's units when there is no warp), which
+the acquisitions compare with the incumbent in the same units (``to_work``);
+``predict_objective`` maps the posterior back to the objective's units.
 """
 
 from __future__ import annotations
@@ -21,12 +31,23 @@ import numpy as np
 from scipy.linalg import LinAlgError, cho_solve, cholesky, solve_triangular
 from scipy.optimize import minimize
 
+from .warping import OutputWarp
+
 SQRT5 = np.sqrt(5.0)
 
 # Bounds of the hyperparameters, in the scaled space (unit inputs, standardised outputs).
 LENGTH_BOUNDS = (1e-2, 1e1)
 SIGNAL_BOUNDS = (5e-2, 2e1)
 NOISE_BOUNDS = (1e-5, 1.0)
+
+# MAP priors (``GPSettings.priors``): log l ~ N(LENGTH_PRIOR_LOC + log(d) / 2,
+# LENGTH_PRIOR_SCALE^2) per length scale; log sigma_n^2 ~ N(NOISE_PRIOR_LOC,
+# NOISE_PRIOR_SCALE^2)
+LENGTH_PRIOR_LOC = float(np.sqrt(2.0))
+LENGTH_PRIOR_SCALE = float(np.sqrt(3.0))
+NOISE_PRIOR_LOC = -4.0
+NOISE_PRIOR_SCALE = 1.0
+WARPS = ("none", "yeo-johnson")
 
 
 @dataclass(frozen=True)
@@ -40,6 +61,8 @@ class GPSettings:
     restarts: int = 5
     prior_mean: str = "data"
     noise: float | None = None  # fixed noise standard deviation in scaled units; None = fitted
+    priors: bool = False  # MAP with the priors above instead of ML-II
+    warp: str = "none"  # output warp: "none" or "yeo-johnson"
 
 
 def _kernel(kind: str, r2: np.ndarray, sf2: float) -> np.ndarray:
@@ -99,6 +122,8 @@ class GaussianProcess:
         self.settings = settings or GPSettings()
         if self.settings.kernel not in ("se", "matern52"):
             raise ValueError(f"unknown kernel {self.settings.kernel!r}")
+        if self.settings.warp not in WARPS:
+            raise ValueError(f"unknown warp {self.settings.warp!r}")
         self.dim = len(self.bounds)
         self.hyper: Hyper | None = None
 
@@ -151,7 +176,27 @@ class GaussianProcess:
         grads.append(0.5 * np.sum(w * 2.0 * kmat))  # d/d log sf
         if self.settings.noise is None:
             grads.append(0.5 * np.trace(w) * 2.0 * sn * sn)  # d/d log sn
-        return nll, -np.array(grads)
+        grad = -np.array(grads)
+        if self.settings.priors:
+            penalty, dpen = self.neg_log_prior(theta)
+            nll, grad = nll + penalty, grad + dpen
+        return nll, grad
+
+    def neg_log_prior(self, theta: np.ndarray) -> tuple[float, np.ndarray]:
+        """-log p(theta) (up to a constant) of the MAP priors and its gradient, in the
+        log-parameters theta = (log l ..., log sf[, log sn])."""
+        nl = self.dim if self.settings.ard else 1
+        loc = LENGTH_PRIOR_LOC + 0.5 * np.log(self.dim)
+        t = np.asarray(theta, dtype=float)
+        grad = np.zeros_like(t)
+        dl = (t[:nl] - loc) / LENGTH_PRIOR_SCALE**2
+        pen = 0.5 * float(np.sum((t[:nl] - loc) ** 2)) / LENGTH_PRIOR_SCALE**2
+        grad[:nl] = dl
+        if self.settings.noise is None:
+            e = 2.0 * t[nl + 1] - NOISE_PRIOR_LOC  # log sn^2 - loc
+            pen += 0.5 * e * e / NOISE_PRIOR_SCALE**2
+            grad[nl + 1] = 2.0 * e / NOISE_PRIOR_SCALE**2
+        return pen, grad
 
     def _theta_bounds(self) -> list[tuple[float, float]]:
         nl = self.dim if self.settings.ard else 1
@@ -161,11 +206,18 @@ class GaussianProcess:
         return b
 
     def fit(
-        self, x: np.ndarray, y: np.ndarray, rng: np.random.Generator, hyper: Hyper | None = None
+        self,
+        x: np.ndarray,
+        y: np.ndarray,
+        rng: np.random.Generator,
+        hyper: Hyper | None = None,
+        warp: OutputWarp | None = None,
     ) -> GaussianProcess:
         """Fit to observations (x: (n, d), y: (n,)). With ``hyper`` given the
         hyperparameters are fixed; otherwise they maximise the marginal likelihood
-        from one start at the centre of the bounds plus ``restarts`` random ones."""
+        (or the posterior) from one start at the centre of the bounds plus
+        ``restarts`` random ones. ``warp``: the output warp to use (default: the one
+        fitted to y, when the settings ask for one)."""
         x = np.atleast_2d(np.asarray(x, dtype=float))
         y = np.asarray(y, dtype=float).ravel()
         if len(x) != len(y) or len(y) == 0:
@@ -174,7 +226,15 @@ class GaussianProcess:
         self.u = self.to_unit(x)
         self.y_mean = float(y.mean())
         self.y_std = float(y.std()) if len(y) > 1 and y.std() > 0 else 1.0
-        z = (y - self.y_mean) / self.y_std
+        self.warp = None
+        if self.settings.warp != "none":
+            self.warp = warp or OutputWarp.fit(y)
+            # working units are the warp's: a GP refitted with the same warp (the
+            # fantasies of pending points) keeps them
+            self.y_mean, self.y_std = self.warp.mean, self.warp.std
+            z = self.warp.forward(y)
+        else:
+            z = (y - self.y_mean) / self.y_std
         if hyper is None:
             bounds = self._theta_bounds()
             lo = np.array([b[0] for b in bounds])
@@ -220,6 +280,30 @@ class GaussianProcess:
         else:
             self.mean_z = 0.0
         self.alpha = cho_solve((self.low, True), z - self.mean_z)
+
+    # -- working units -------------------------------------------------------------
+    def to_work(self, y):
+        """Observations in the working units of ``predict`` (the identity without a
+        warp)."""
+        if self.warp is None:
+            return y
+        return self.y_mean + self.y_std * self.warp.forward(y)
+
+    def from_work(self, v):
+        """Working units back to the objective's (the identity without a warp)."""
+        if self.warp is None:
+            return v
+        return self.warp.inverse((np.asarray(v, dtype=float) - self.y_mean) / self.y_std)
+
+    def predict_objective(self, x: np.ndarray):
+        """Posterior in the objective's units: without a warp ``predict``'s mean and
+        standard deviation; with one, the back-transformed mean (the posterior median)
+        and the standard deviation carried through the warp's local slope."""
+        mu, sd = self.predict(x)
+        if self.warp is None:
+            return mu, sd
+        z = (mu - self.y_mean) / self.y_std
+        return self.from_work(mu), sd * self.warp.inverse_slope(z) / self.y_std
 
     # -- prediction ----------------------------------------------------------------
     def predict(self, x: np.ndarray, full_cov: bool = False):

@@ -83,6 +83,8 @@ class Optimizer:
             restarts=o.restarts,
             prior_mean=o.prior_mean,
             noise=o.noise or None,
+            priors=o.priors,
+            warp=o.warp,
         )
         self.max_settings = MaximiserSettings(o.raw_samples, o.starts, o.duplicate_tol)
         self.hedge = Hedge(len(self.members), eta=o.eta, memory=o.memory)
@@ -162,10 +164,16 @@ class Optimizer:
         if self.cfg.optimizer.fantasy == "liar":
             yp = np.full(len(xp), float(np.min(gp.y_raw)))
         else:
-            yp, _ = gp.predict(xp)
+            yp = gp.from_work(gp.predict(xp)[0])
         fgp = GaussianProcess(self.bounds, self.gp_settings)
-        fgp.fit(np.vstack([gp.x_raw, xp]), np.concatenate([gp.y_raw, yp]), None, hyper=gp.hyper)
-        return fgp, yp
+        fgp.fit(
+            np.vstack([gp.x_raw, xp]),
+            np.concatenate([gp.y_raw, yp]),
+            None,
+            hyper=gp.hyper,
+            warp=gp.warp,
+        )
+        return fgp, fgp.to_work(yp)
 
     def _taken(self) -> np.ndarray:
         pts = [o.x for o in self.s.observations] + [p.x for p in self.s.pending.values()]
@@ -176,6 +184,7 @@ class Optimizer:
         n = s.iteration + 1
         gp, fantasies = self._fantasy_gp()
         _, tau = self.best()
+        tau = None if tau is None else float(gp.to_work(tau))
         if len(fantasies):
             # the fantasies count as observations for the incumbent too: otherwise a
             # pending point whose believed mean exceeds the best observed value keeps
@@ -215,7 +224,8 @@ class Optimizer:
         return p
 
     def predicted_optimum(self) -> tuple[np.ndarray, float, float]:
-        """argmax of the current posterior mean, with its mean and standard deviation."""
+        """argmax of the current posterior mean, with its mean and standard deviation
+        (in the objective's units)."""
         return maximise_mean(self.gp(), self._rng(_MEAN, self.n_evaluated), self.max_settings)
 
     # -- persistence ---------------------------------------------------------------

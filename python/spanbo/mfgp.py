@@ -231,8 +231,9 @@ class MultiFidelityGP:
 
 class LevelView:
     """One level of a MultiFidelityGP seen as a single GP: ``bounds``, ``dim``,
-    ``predict``, ``predict_with_grad``, and the level's data ``x_raw``, ``y_raw``,
-    ``y_std`` (what optim.maximise_all and optim.maximise_mean use)."""
+    ``predict`` (also as ``predict_objective``: no output warp here),
+    ``predict_with_grad``, and the level's data ``x_raw``, ``y_raw``, ``y_std`` (what
+    optim.maximise_all and optim.maximise_mean use)."""
 
     def __init__(self, model: MultiFidelityGP, level: int):
         self.model, self.level = model, level
@@ -242,6 +243,8 @@ class LevelView:
 
     def predict(self, x):
         return self.model.predict(x, self.level)
+
+    predict_objective = predict
 
     def predict_with_grad(self, x):
         return self.model.predict_with_grad(x, self.level)

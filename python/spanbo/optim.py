@@ -97,7 +97,8 @@ def maximise_all(
 def maximise_mean(
     gp: GaussianProcess, rng: np.random.Generator, settings: MaximiserSettings | None = None
 ) -> tuple[np.ndarray, float, float]:
-    """The surrogate's predicted optimum: argmax of the posterior mean, its mean and std."""
+    """The surrogate's predicted optimum: argmax of the posterior mean, its mean and std
+    in the objective's units (through the GP's output warp, which keeps the argmax)."""
     s = settings or MaximiserSettings()
     lo, hi = gp.bounds[:, 0], gp.bounds[:, 1]
     raw = lo + qmc.Sobol(gp.dim, scramble=True, seed=rng).random(s.raw_samples) * (hi - lo)
@@ -114,5 +115,5 @@ def maximise_mean(
         )
         if -res.fun > best_v:
             best_x, best_v = np.clip(res.x, lo, hi), -float(res.fun)
-    m, sd = gp.predict(best_x[None, :])
+    m, sd = gp.predict_objective(best_x[None, :])
     return best_x, float(m[0]), float(sd[0])

@@ -223,7 +223,7 @@ def surrogate_maps(cfg, rows, out: Path) -> list[Path]:
         if nobs < 2:
             continue
         gp = fit_history_gp(cfg, xo, yo, nobs)
-        mu, sd = gp.predict(pts)
+        mu, sd = gp.predict_objective(pts)
         best = _argmax(cfg, gp, upto)
         nxt = np.flatnonzero((phase == "bo") & (it == s + 1))
         fig, axs = plt.subplots(1, 2, figsize=(11, 4.6))
@@ -342,7 +342,7 @@ def info_maps(cfg, rows, out: Path) -> Path | None:
         xs = x[have]
         ys = np.array([float(d[k]) for d, h in zip(infos, have, strict=True) if h])
         if len(ys) >= 2:
-            mu, _ = fit_history_gp(cfg, xs, ys).predict(pts)
+            mu, _ = fit_history_gp(cfg, xs, ys).predict_objective(pts)
             cs = ax.contourf(aa, bb, mu.reshape(g, g), 30, cmap="viridis")
             fig.colorbar(cs, ax=ax, label=f"{name} (GP of {len(ys)} evaluations)")
         ax.plot(xs[:, ia], xs[:, ib], "o", mfc="none", mec="w", ms=4)
@@ -379,7 +379,7 @@ def contrast_grids(cfg, rows, out: Path) -> Path | None:
         aa, bb = np.meshgrid(ga, gb)
         pts = np.empty((n * n, 2))
         pts[:, ia], pts[:, ib] = aa.ravel(), bb.ravel()
-        mu, _ = gp.predict(pts)
+        mu, _ = gp.predict_objective(pts)
         pc = ax.pcolormesh(
             aa, bb, mu.reshape(n, n), shading="nearest", cmap="viridis", vmin=vmin, vmax=vmax
         )

@@ -27,6 +27,8 @@ def fit_history_gp(cfg, x, y, n_obs: int | None = None) -> GaussianProcess:
         restarts=o.restarts,
         prior_mean=o.prior_mean,
         noise=o.noise or None,
+        priors=o.priors,
+        warp=o.warp,
     )
     n = len(y) if n_obs is None else n_obs
     return GaussianProcess(cfg.bounds, gs).fit(

@@ -9,8 +9,10 @@ chose each member).
 All values are for minimisation. The peers' libraries are the ``bench`` extra
 (``pip install ".[bench]"``) and are imported only here, inside their adapters.
 
-- ``spanbo``: the project's optimiser (loop.py) with the default configuration, as
-  ``spanbo test-function`` runs it; it maximises, so it is told -y.
+- ``spanbo``: the project's optimiser (loop.py) with the preset a user's objective
+  gets by default (``method = "robust"``, as ``spanbo.minimize`` runs a Python
+  function); ``spanbo-seed``: with the study's preset (``method = "seed"``, as
+  ``spanbo test-function`` runs its problems). It maximises, so it is told -y.
 - ``skopt``: scikit-optimize ``gp_minimize(acq_func="gp_hedge", x0, y0,
   n_initial_points=0)``, its defaults otherwise.
 - ``bayes_opt``: bayesian-optimization's ``GPHedge`` over the nine members of
@@ -35,16 +37,21 @@ import numpy as np
 Evaluate = Callable[[np.ndarray], float]
 
 
-def run_spanbo(bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate) -> dict:
+def run_spanbo(
+    bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate, method: str | None = None
+) -> dict:
+    """``method``: the preset (default: the one a user's objective gets)."""
     from ..config import Config, DesignConfig, OptimizerConfig
+    from ..defaults import PRESETS, method_for
     from ..loop import Optimizer
     from ..objectives import Evaluation
 
+    method = method or method_for("python")
     cfg = Config(
         seed=seed,
         variables=tuple((f"x{i + 1}", float(lo), float(hi)) for i, (lo, hi) in enumerate(bounds)),
         design=DesignConfig(initial=len(x0)),
-        optimizer=OptimizerConfig(iterations=iterations),
+        optimizer=OptimizerConfig(method=method, iterations=iterations, **PRESETS[method]),
     )
     opt = Optimizer(cfg)
     if not np.array_equal(np.array(opt.s.initial), x0):
@@ -57,7 +64,11 @@ def run_spanbo(bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate) -
         p = opt.ask()
         opt.tell(p.id, Evaluation(-evaluate(np.array(p.x))))
         chosen.append(opt.members[p.member].name)
-    return {"members": {m: chosen.count(m) for m in dict.fromkeys(chosen)}}
+    return {"preset": method, "members": {m: chosen.count(m) for m in dict.fromkeys(chosen)}}
+
+
+def run_spanbo_seed(bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate) -> dict:
+    return run_spanbo(bounds, x0, y0, iterations, seed, evaluate, method="seed")
 
 
 def run_skopt(bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate) -> None:
@@ -173,6 +184,7 @@ def run_optuna(bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate) -
 
 METHODS: dict[str, Callable] = {
     "spanbo": run_spanbo,
+    "spanbo-seed": run_spanbo_seed,
     "skopt": run_skopt,
     "bayes_opt": run_bayes_opt,
     "botorch": run_botorch,
@@ -183,6 +195,7 @@ METHODS: dict[str, Callable] = {
 # and the check that it is installed before a run starts
 PACKAGES = {
     "spanbo": None,
+    "spanbo-seed": None,
     "skopt": ("skopt", "scikit-optimize"),
     "bayes_opt": ("bayes_opt", "bayesian-optimization"),
     "botorch": ("botorch", "botorch"),
