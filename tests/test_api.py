@@ -58,6 +58,22 @@ def _points(history):
 
 
 # -- the same optimiser as the command line ------------------------------------------
+SEED = {"optimizer": {"method": "seed"}}
+
+
+def test_a_python_function_and_ask_tell_default_to_the_robust_preset():
+    assert spanbo.Optimizer(COSINE_BOX).config.optimizer.method == "robust"
+    assert spanbo.Optimizer(COSINE_BOX, config=SEED).config.optimizer.method == "seed"
+    ref = spanbo.maximize(cosine, COSINE_BOX, n_initial=6, n_iter=2, seed=2)
+    # the registered cosine keeps the study's preset; named, the robust one runs alike
+    named = {"optimizer": {"method": "robust"}}
+    by_name = Campaign("cosine", n_initial=6, n_iter=2, seed=2, config=named, progress=False)
+    assert _points(by_name.run().history) == _points(ref.history)
+    seed = spanbo.maximize(cosine, COSINE_BOX, n_initial=6, n_iter=2, seed=2, config=SEED)
+    assert _points(seed.history)[:6] == _points(ref.history)[:6]  # the same design
+    assert _points(seed.history) != _points(ref.history)
+
+
 def test_maximize_equals_test_function_cosine_bit_for_bit():
     p = spanbo_cli(
         "test-function", "cosine", "--seed", 1, "--initial", 8, "--iterations", 4, "--json",
@@ -65,7 +81,8 @@ def test_maximize_equals_test_function_cosine_bit_for_bit():
     )  # fmt: skip
     assert p.returncode == 0, p.stderr
     cli = json.loads(p.stdout.strip().splitlines()[-1])
-    res = spanbo.maximize(cosine, COSINE_BOX, n_initial=8, n_iter=4, seed=1)
+    # a Python function gets the robust preset by default; named, the study's
+    res = spanbo.maximize(cosine, COSINE_BOX, n_initial=8, n_iter=4, seed=1, config=SEED)
     for key in ("best_x", "best_value", "predicted_x", "predicted_mean", "predicted_sd"):
         assert getattr(res, key) == cli[key], key
     assert (res.evaluations, res.failed, res.iterations) == (12, 0, 4)
@@ -76,8 +93,8 @@ def test_maximize_equals_test_function_cosine_bit_for_bit():
 
 
 def test_ask_tell_registered_name_and_list_bounds_give_the_same_run():
-    ref = spanbo.maximize(cosine, COSINE_BOX, n_initial=6, n_iter=3, seed=2)
-    opt = spanbo.Optimizer(COSINE_BOX, n_initial=6, seed=2)
+    ref = spanbo.maximize(cosine, COSINE_BOX, n_initial=6, n_iter=3, seed=2, config=SEED)
+    opt = spanbo.Optimizer(COSINE_BOX, n_initial=6, seed=2, config=SEED)
     told = []
     for _ in range(9):
         x = opt.ask()
@@ -89,7 +106,7 @@ def test_ask_tell_registered_name_and_list_bounds_give_the_same_run():
     assert opt.predicted_optimum() == (ref.predicted_x, ref.predicted_mean, ref.predicted_sd)
     by_name = Campaign("cosine", n_initial=6, n_iter=3, seed=2, progress=False).run()
     by_list = spanbo.maximize(
-        lambda v: cosine(*v), [(-1.0, 1.0), (-1.0, 1.0)], n_initial=6, n_iter=3, seed=2
+        lambda v: cosine(*v), [(-1.0, 1.0), (-1.0, 1.0)], n_initial=6, n_iter=3, seed=2, config=SEED
     )
     cfg = from_dict({"seed": 2, "design": {"initial": 6}, "optimizer": {"iterations": 3}})
     by_cfg = Campaign(cfg, progress=False).run()

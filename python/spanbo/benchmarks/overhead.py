@@ -2,9 +2,11 @@
 maximisations + hedge), at a given number of observations.
 
     python -m spanbo.benchmarks.overhead [--observations 100] [--dim 2] [--repeats 5]
+        [--method robust]
 
 The observations are a Latin hypercube of the cosine mixture (for dim 2) or of
-Hartmann-6 (dim 6). Prints seconds per iteration, split into fit and proposal.
+Hartmann-6 (dim 6); ``--method`` names the optimiser's preset (default: the one a
+user's objective gets). Prints seconds per iteration, split into fit and proposal.
 """
 
 from __future__ import annotations
@@ -24,6 +26,9 @@ def main() -> None:
     ap.add_argument("--observations", type=int, default=100)
     ap.add_argument("--dim", type=int, default=2, choices=[2, 6])
     ap.add_argument("--repeats", type=int, default=5)
+    from spanbo.defaults import METHOD, PRESETS
+
+    ap.add_argument("--method", default=METHOD, choices=list(PRESETS))
     a = ap.parse_args()
     from spanbo.config import from_dict
     from spanbo.loop import Optimizer
@@ -36,7 +41,7 @@ def main() -> None:
             "seed": 0,
             "objective": {"kind": kind},
             "design": {"initial": a.observations},
-            "optimizer": {"iterations": a.repeats},
+            "optimizer": {"method": a.method, "iterations": a.repeats},
         }
     )
     opt = Optimizer(cfg)
@@ -59,10 +64,12 @@ def main() -> None:
         props.append(t2 - t1)
         totals.append((t2 - t0) + (t4 - t3))
     print(
-        f"{a.dim}-D, {a.observations} observations, {a.repeats} iterations "
+        f"{a.dim}-D, {a.observations} observations, {a.repeats} iterations, "
+        f"method {a.method} "
         f"(OMP_NUM_THREADS={os.environ['OMP_NUM_THREADS']})"
     )
-    print(f"GP fit (ML-II, {cfg.optimizer.restarts + 1} starts): median {np.median(fits):.3f} s")
+    fit = "MAP" if cfg.optimizer.priors else "ML-II"
+    print(f"GP fit ({fit}, {cfg.optimizer.restarts + 1} starts): median {np.median(fits):.3f} s")
     print(f"nine acquisition maximisations + hedge choice: median {np.median(props):.3f} s")
     print(
         f"per iteration (fit + proposals + refit/update): median {np.median(totals):.3f} s, "
