@@ -196,3 +196,42 @@ def test_a_tiny_run_of_spanbo_through_the_runner(tmp_path, capsys):
     assert rec.read_text().count("\n") == 2
     assert suite.main(["--records", str(rec), "--table"]) == 0
     assert "| branin | 2 | 6 + 2 | spanbo | 2 |" in capsys.readouterr().out
+
+
+def test_the_suite_runs_spanbo_with_the_default_preset_and_with_the_seed_one():
+    from spanbo.benchmarks.methods import METHODS
+    from spanbo.config import from_dict
+    from spanbo.loop import Optimizer
+    from spanbo.objectives import Evaluation
+
+    p = PROBLEMS["six-hump-camel"]
+    x0, y0, _ = suite.initial_design("six-hump-camel", 0, 6)
+    seen = {}
+    for name in ("spanbo", "spanbo-seed"):
+        xs = []
+
+        def evaluate(x, xs=xs):
+            xs.append(np.array(x))
+            return p.value(np.array(x))
+
+        info = METHODS[name](p.bounds, x0, y0, 1, 0, evaluate)
+        seen[name] = (info["preset"], xs[0])
+    assert seen["spanbo"][0] == "robust" and seen["spanbo-seed"][0] == "seed"
+    # each is the project's optimiser with that preset, as a configuration names it
+    for name, (preset, x) in seen.items():
+        cfg = from_dict(
+            {
+                "objective": {"kind": "command", "command": "true {x1} {x2}"},
+                "variables": {
+                    f"x{i + 1}": [float(lo), float(hi)] for i, (lo, hi) in enumerate(p.bounds)
+                },
+                "design": {"initial": 6},
+                "optimizer": {"method": preset, "iterations": 1},
+            }
+        )
+        opt = Optimizer(cfg)
+        for y in y0:
+            q = opt.ask()
+            opt.tell(q.id, Evaluation(-float(y)))
+        assert np.array_equal(opt.ask().x, x), name
+    assert not np.array_equal(seen["spanbo"][1], seen["spanbo-seed"][1])
