@@ -120,5 +120,5 @@ def test_the_map_objective_and_its_gradient_match_finite_differences(settings):
         loc = np.sqrt(2.0) + 0.5 * np.log(3)
         pen = 0.5 * np.sum((theta[:nl] - loc) ** 2) / 3.0
         if settings.noise is None:
-            pen += 0.5 * (2.0 * theta[-1] + 4.0) ** 2
+            pen += 0.5 * (2.0 * theta[-1] + 10.0) ** 2
         assert f - ml._neg_lml(theta, u, z)[0] == pytest.approx(pen, rel=1e-12)

@@ -13,6 +13,15 @@ def test_the_inverse_transform_undoes_the_transform(lam):
     assert np.allclose(yj_inverse(yj(x, lam), lam), x, rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.parametrize("lam", LAMBDA_BOUNDS)
+def test_within_the_fitted_powers_every_warped_value_has_a_finite_inverse(lam):
+    # a GP's mean may fall beyond every warped observation: psi maps R onto R for
+    # lambda in [0, 2], so its inverse is finite (and increasing) everywhere
+    w = np.linspace(-60.0, 60.0, 121)
+    x = yj_inverse(w, lam)
+    assert np.all(np.isfinite(x)) and np.all(np.diff(x) > 0)
+
+
 def test_lambda_one_is_the_identity_and_zero_and_two_are_the_logarithms():
     x = np.array([-3.0, -0.5, 0.0, 0.25, 4.0])
     assert np.allclose(yj(x, 1.0), x)

@@ -12,7 +12,9 @@ Inputs are scaled to the unit box, outputs standardised (optionally warped first
 warping.py); hyperparameters maximise the log marginal likelihood (ML-II) or, with
 ``priors``, the log posterior (MAP): log l_d ~ N(sqrt(2) + log(d) / 2, 3) for every
 length scale, the prior scaled with the dimension of Hvarfner et al. (2024) that
-BoTorch uses by default, and log sigma^2 ~ N(-4, 1) for the noise variance (L-BFGS-B
+BoTorch uses by default, and log sigma^2 ~ N(-10, 1) for the noise variance, whose
+mode (sigma = 0.0067 standard deviations of the observations) suits a deterministic
+objective better than BoTorch's N(-4, 1), which smooths narrow peaks away (L-BFGS-B
 with analytic gradients, several restarts). The Cholesky factor is computed with jitter
 escalation; no matrix is ever inverted.
 
@@ -45,7 +47,7 @@ NOISE_BOUNDS = (1e-5, 1.0)
 # NOISE_PRIOR_SCALE^2)
 LENGTH_PRIOR_LOC = float(np.sqrt(2.0))
 LENGTH_PRIOR_SCALE = float(np.sqrt(3.0))
-NOISE_PRIOR_LOC = -4.0
+NOISE_PRIOR_LOC = -10.0
 NOISE_PRIOR_SCALE = 1.0
 WARPS = ("none", "yeo-johnson")
 

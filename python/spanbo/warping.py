@@ -19,9 +19,11 @@ import numpy as np
 from scipy.optimize import minimize_scalar
 from scipy.stats import yeojohnson, yeojohnson_llf
 
-# the power's search interval: beyond it the transform of a standardised sample
-# overflows or flattens to a step
-LAMBDA_BOUNDS = (-2.0, 4.0)
+# the power's search interval: within it psi maps the real line onto the real line
+# (for lambda > 2 the negative side is bounded below by 1 / (2 - lambda), for
+# lambda < 0 the positive side above by -1 / lambda), so every value a GP predicts
+# in warped units has an inverse; lambda = 2 turns a long lower tail logarithmic
+LAMBDA_BOUNDS = (0.0, 2.0)
 
 
 def yj(x: np.ndarray, lam: float) -> np.ndarray:
@@ -35,15 +37,18 @@ def yj_inverse(w: np.ndarray, lam: float) -> np.ndarray:
     w = np.asarray(w, dtype=float)
     out = np.empty_like(w)
     pos = w >= 0
+    # (1 + lam w)^(1 / lam) - 1 and 1 - (1 - (2 - lam) w)^(1 / (2 - lam)), through
+    # log1p / expm1 so that lambda near 0 or 2 loses no digits
     if abs(lam) < 1e-12:
         out[pos] = np.expm1(w[pos])
     else:
-        out[pos] = np.power(np.maximum(lam * w[pos] + 1.0, 0.0), 1.0 / lam) - 1.0
+        out[pos] = np.expm1(np.log1p(np.maximum(lam * w[pos], -1.0)) / lam)
     neg = ~pos
-    if abs(lam - 2.0) < 1e-12:
+    b = 2.0 - lam
+    if abs(b) < 1e-12:
         out[neg] = -np.expm1(-w[neg])
     else:
-        out[neg] = 1.0 - np.power(np.maximum(1.0 - (2.0 - lam) * w[neg], 0.0), 1.0 / (2.0 - lam))
+        out[neg] = -np.expm1(np.log1p(np.maximum(-b * w[neg], -1.0)) / b)
     return out
 
 
