@@ -213,3 +213,13 @@ def test_a_run_made_before_the_method_key_resumes_as_the_seed_method(monkeypatch
     monkeypatch.setitem(PRESETS, "other", {})
     diff = incompatibilities(old, from_dict({"optimizer": {"method": "other"}}).to_dict())
     assert diff == ["optimizer.method ('seed' -> 'other')"]
+
+
+def test_a_user_run_made_with_the_seed_default_resumes_only_with_the_seed_preset_named():
+    old = from_dict(_command(optimizer={"method": "seed"})).to_dict()
+    del old["optimizer"]["priors"], old["optimizer"]["warp"]  # made before these keys
+    named = from_dict(_command(optimizer={"method": "seed"})).to_dict()
+    assert incompatibilities(old, named) == []
+    diff = incompatibilities(old, from_dict(_command()).to_dict())
+    assert "optimizer.method ('seed' -> 'robust')" in diff
+    assert "optimizer.warp (None -> 'yeo-johnson')" in diff
