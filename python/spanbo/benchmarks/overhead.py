@@ -6,7 +6,8 @@ maximisations + hedge), at a given number of observations.
 
 The observations are a Latin hypercube of the cosine mixture (for dim 2) or of
 Hartmann-6 (dim 6); ``--method`` names the optimiser's preset (default: the one a
-user's objective gets). Prints seconds per iteration, split into fit and proposal.
+user's objective gets). Prints seconds per iteration, split into fit and proposal, and
+the process's CPU seconds per iteration (what a busy machine's wall time hides).
 """
 
 from __future__ import annotations
@@ -48,18 +49,20 @@ def main() -> None:
     for _ in range(a.observations):
         p = opt.ask()
         opt.tell(p.id, f(dict(zip(f.names, p.x, strict=True))))
-    fits, props, totals = [], [], []
+    fits, props, totals, cpus = [], [], [], []
     for _ in range(a.repeats):
+        c0 = time.process_time()
         t0 = time.perf_counter()
         opt._gp_cache = None
         opt.gp()
         t1 = time.perf_counter()
         p = opt.ask()
-        t2 = time.perf_counter()
+        t2, c2 = time.perf_counter(), time.process_time()
         ev = f(dict(zip(f.names, p.x, strict=True)))
-        t3 = time.perf_counter()
+        t3, c3 = time.perf_counter(), time.process_time()
         opt.tell(p.id, ev)  # refit with one more point + hedge update
-        t4 = time.perf_counter()
+        t4, c4 = time.perf_counter(), time.process_time()
+        cpus.append((c4 - c0) - (c3 - c2))
         fits.append(t1 - t0)
         props.append(t2 - t1)
         totals.append((t2 - t0) + (t4 - t3))
@@ -75,6 +78,7 @@ def main() -> None:
         f"per iteration (fit + proposals + refit/update): median {np.median(totals):.3f} s, "
         f"max {np.max(totals):.3f} s"
     )
+    print(f"CPU per iteration: median {np.median(cpus):.3f} s, max {np.max(cpus):.3f} s")
 
 
 if __name__ == "__main__":
