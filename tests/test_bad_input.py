@@ -53,7 +53,9 @@ MALFORMED = [
     "[optimizer]\nard = 1\n",
     "[optimizer]\nduplicate_tol = 0.5\n",
     "[optimizer]\nfantasy = 'hope'\n",
-    "[optimizer]\nmethod = 'robust'\n",
+    "[optimizer]\nmethod = 'fast'\n",
+    "[optimizer]\nwarp = 'box-cox'\n",
+    "[optimizer]\npriors = 'yes'\n",
     "[optimizer]\nmethod = 1\n",
     "[optimizer]\nmax_wall_s = -1\n",
     "[design]\ninitial = 1\n",
@@ -152,6 +154,7 @@ MALFORMED = [
     FORR_MF.replace("forrester-mf", "cosine"),
     FORR_MF.replace("'high'", "'mid'"),
     FORR_MF + "[optimizer]\nfantasy = 'liar'\n",
+    FORR_MF + "[optimizer]\nwarp = 'yeo-johnson'\n",
     FORR_MF + "[optimizer]\niterations = 3\n",
 ]
 
