@@ -12,7 +12,9 @@
 
 #![allow(clippy::needless_range_loop, clippy::too_many_arguments)]
 
-use crate::operators::{kron_map, kron_split, stencil_sum, Operators, Term, Weight, PAR_MIN};
+use crate::operators::{
+    kron_map, kron_split, stencil_sum, Block, Layout, Operators, Term, Weight, PAR_MIN,
+};
 use crate::params::FringeParams;
 use rayon::prelude::*;
 
@@ -63,12 +65,12 @@ pub fn vorticity(ops: &Operators, qs: &[f64], tmp: &mut [f64], omega: &mut [f64]
 #[derive(Clone, Debug)]
 pub struct ConvectionWork {
     /// `pa[a] = omega_a * <u_{a+1}>`, `pb[a] = omega_a * <u_{a+2}>` on edges `a`.
-    pa: Vec<f64>,
-    pb: Vec<f64>,
+    pub(crate) pa: Vec<f64>,
+    pub(crate) pb: Vec<f64>,
     /// Volume-weighted averaging from cells `i-1`, `i` to node `i`, per axis:
     /// `lo[d][i] = h[i-1] / (2 hs[i])`, `hi[d][i] = h[i] / (2 hs[i])` (interior nodes).
-    lo: [Vec<f64>; 3],
-    hi: [Vec<f64>; 3],
+    pub(crate) lo: [Vec<f64>; 3],
+    pub(crate) hi: [Vec<f64>; 3],
 }
 
 impl ConvectionWork {
@@ -215,48 +217,58 @@ pub fn convection(
             );
         }
     }
-    // (omega x u)_c = omega_a u_b - omega_b u_a, (c, a, b) cyclic:
-    // omega_a <u_b> = pa[a] (b = a + 1), averaged to face c across b;
-    // omega_b <u_a> = pb[b] (a = b + 2), averaged to face c across a.
     for (c, out) in ops.faces.split_mut(n).into_iter().enumerate() {
-        let (a, b) = ((c + 1) % 3, (c + 2) % 3);
-        let mut eb = [0isize; 3];
-        eb[b] = 1;
-        let mut ea = [0isize; 3];
-        ea[a] = 1;
-        let (pa, pb) = (el.comp(&work.pa, a), el.comp(&work.pb, b));
-        let (ba, bb) = (&el.blocks[a], &el.blocks[b]);
         stencil_sum(
             out,
             &ops.faces.blocks[c],
-            &[
-                Term {
-                    src: pa,
-                    sb: ba,
-                    shift: [0, 0, 0],
-                    w: -0.5,
-                },
-                Term {
-                    src: pa,
-                    sb: ba,
-                    shift: eb,
-                    w: -0.5,
-                },
-                Term {
-                    src: pb,
-                    sb: bb,
-                    shift: [0, 0, 0],
-                    w: 0.5,
-                },
-                Term {
-                    src: pb,
-                    sb: bb,
-                    shift: ea,
-                    w: 0.5,
-                },
-            ],
+            &convection_terms(&el, &work.pa, &work.pb, c),
         );
     }
+}
+
+/// The stencil of face component `c` of the convection from the edge products `pa`,
+/// `pb` (layout `el`): `(omega x u)_c = omega_a u_b - omega_b u_a`, `(c, a, b)` cyclic;
+/// `omega_a <u_b> = pa[a]` (`b = a + 1`) averaged to face `c` across `b`, and
+/// `omega_b <u_a> = pb[b]` (`a = b + 2`) averaged to face `c` across `a`.
+pub(crate) fn convection_terms<'a>(
+    el: &'a Layout,
+    pa: &'a [f64],
+    pb: &'a [f64],
+    c: usize,
+) -> [Term<'a>; 4] {
+    let (a, b) = ((c + 1) % 3, (c + 2) % 3);
+    let mut eb = [0isize; 3];
+    eb[b] = 1;
+    let mut ea = [0isize; 3];
+    ea[a] = 1;
+    let (pa, pb) = (el.comp(pa, a), el.comp(pb, b));
+    let (ba, bb): (&Block, &Block) = (&el.blocks[a], &el.blocks[b]);
+    [
+        Term {
+            src: pa,
+            sb: ba,
+            shift: [0, 0, 0],
+            w: -0.5,
+        },
+        Term {
+            src: pa,
+            sb: ba,
+            shift: eb,
+            w: -0.5,
+        },
+        Term {
+            src: pb,
+            sb: bb,
+            shift: [0, 0, 0],
+            w: 0.5,
+        },
+        Term {
+            src: pb,
+            sb: bb,
+            shift: ea,
+            w: 0.5,
+        },
+    ]
 }
 
 /// The fringe rates `lambda(x)` at the x-positions of every face component.
@@ -292,6 +304,11 @@ impl Fringe {
                     }
                 });
         }
+    }
+
+    /// The rates of face component `c`, by x-index.
+    pub(crate) fn rates(&self, c: usize) -> &[f64] {
+        &self.rate[c]
     }
 
     /// Largest rate.

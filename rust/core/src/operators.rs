@@ -260,28 +260,68 @@ pub(crate) struct Term<'a> {
     pub w: f64,
 }
 
+/// A stencil `out[t] = sum_terms w * src[t + shift]` on the entries of an output block
+/// (terms whose shifted position falls outside their block contribute zero), prepared
+/// once: per term its local offset and valid x-range. [`Stencil::row`] sums one output
+/// row; [`stencil_sum`] runs it over a whole block, and the fused passes of a stage's
+/// explicit terms (`rhs.rs`) combine each row with others while it is in cache.
+pub(crate) struct Stencil<'a, 'b> {
+    terms: &'b [Term<'a>],
+    pre: [([isize; 3], usize, usize); 8],
+    /// The output block's shape.
+    pub os: [usize; 3],
+}
+
+impl<'a, 'b> Stencil<'a, 'b> {
+    pub(crate) fn new(ob: &Block, terms: &'b [Term<'a>]) -> Stencil<'a, 'b> {
+        let os = ob.shape;
+        let mut pre = [([0isize; 3], 0usize, 0usize); 8];
+        assert!(terms.len() <= pre.len());
+        for (p, t) in pre.iter_mut().zip(terms) {
+            let d: [isize; 3] = std::array::from_fn(|k| {
+                ob.origin[k] as isize + t.shift[k] - t.sb.origin[k] as isize
+            });
+            let i0 = (-d[0]).max(0) as usize;
+            let i1 = (t.sb.shape[0] as isize - d[0])
+                .min(os[0] as isize)
+                .max(i0 as isize) as usize;
+            *p = (d, i0, i1);
+        }
+        Stencil { terms, pre, os }
+    }
+
+    /// Entries per z-plane of the output block.
+    pub(crate) fn slab(&self) -> usize {
+        self.os[0] * self.os[1]
+    }
+
+    /// Output row `(j, k)` into `row` (`os[0]` entries): zero, then the terms in order.
+    #[inline(always)]
+    pub(crate) fn row(&self, k: usize, j: usize, row: &mut [f64]) {
+        row.fill(0.0);
+        for (t, &(d, i0, i1)) in self.terms.iter().zip(self.pre.iter()) {
+            let ss = t.sb.shape;
+            let sk = k as isize + d[2];
+            let sj = j as isize + d[1];
+            if i0 >= i1 || sk < 0 || sk >= ss[2] as isize || sj < 0 || sj >= ss[1] as isize {
+                continue;
+            }
+            let s0 = ((sj as usize + ss[1] * sk as usize) * ss[0]) as isize + d[0] + i0 as isize;
+            let src = &t.src[s0 as usize..s0 as usize + (i1 - i0)];
+            add_scaled(&mut row[i0..i1], src, t.w);
+        }
+    }
+}
+
 /// `out[t] = sum_terms w * src[t + shift]` (terms whose shifted position falls outside
 /// their block contribute zero), in one pass over `out`.
 pub(crate) fn stencil_sum(out: &mut [f64], ob: &Block, terms: &[Term<'_>]) {
-    let os = ob.shape;
-    let slab = os[0] * os[1];
+    let st = Stencil::new(ob, terms);
+    let slab = st.slab();
     if slab == 0 {
         return;
     }
-    // Per term: offset d (local), valid i-range.
-    let mut pre = [([0isize; 3], 0usize, 0usize); 8];
-    assert!(terms.len() <= pre.len());
-    for (p, t) in pre.iter_mut().zip(terms) {
-        let d: [isize; 3] =
-            std::array::from_fn(|k| ob.origin[k] as isize + t.shift[k] - t.sb.origin[k] as isize);
-        let i0 = (-d[0]).max(0) as usize;
-        let i1 = (t.sb.shape[0] as isize - d[0])
-            .min(os[0] as isize)
-            .max(i0 as isize) as usize;
-        *p = (d, i0, i1);
-    }
-    let pre = &pre[..terms.len()];
-    let body = |(k, plane): (usize, &mut [f64])| stencil_sum_plane(k, plane, os, terms, pre);
+    let body = |(k, plane): (usize, &mut [f64])| stencil_sum_plane(k, plane, &st);
     if out.len() >= PAR_MIN {
         out.par_chunks_mut(slab).enumerate().for_each(body);
     } else {
@@ -290,31 +330,13 @@ pub(crate) fn stencil_sum(out: &mut [f64], ob: &Block, terms: &[Term<'_>]) {
 }
 
 crate::wide! {
-    /// Plane `k` of [`stencil_sum`] (`pre`: per term its local offset and valid x-range).
-    fn stencil_sum_plane(
-        k: usize,
-        plane: &mut [f64],
-        os: [usize; 3],
-        terms: &[Term<'_>],
-        pre: &[([isize; 3], usize, usize)],
-    ) {
-        for j in 0..os[1] {
-            let row = &mut plane[j * os[0]..(j + 1) * os[0]];
-            row.fill(0.0);
-            for (t, &(d, i0, i1)) in terms.iter().zip(pre.iter()) {
-                let ss = t.sb.shape;
-                let sk = k as isize + d[2];
-                let sj = j as isize + d[1];
-                if i0 >= i1 || sk < 0 || sk >= ss[2] as isize || sj < 0 || sj >= ss[1] as isize {
-                    continue;
-                }
-                let s0 =
-                    ((sj as usize + ss[1] * sk as usize) * ss[0]) as isize + d[0] + i0 as isize;
-                let src = &t.src[s0 as usize..s0 as usize + (i1 - i0)];
-                add_scaled(&mut row[i0..i1], src, t.w);
-            }
+    /// Plane `k` of [`stencil_sum`].
+    fn stencil_sum_plane(k: usize, plane: &mut [f64], st: &Stencil<'_, '_>) {
+        let nx = st.os[0];
+        for j in 0..st.os[1] {
+            st.row(k, j, &mut plane[j * nx..(j + 1) * nx]);
         }
-        }
+    }
 }
 
 /// `o += w s`, exactly `o + s` or `o - s` for `w = 1` or `-1` (inlined into the
@@ -437,6 +459,78 @@ pub(crate) fn kron_split(
             .enumerate()
             .for_each(body);
     }
+}
+
+/// The stencil of face component `c` of `C s` (`s` of layout `sl`):
+/// `q_c = s_a(t) + s_b(t + e_a) - s_a(t + e_b) - s_b(t)` with `(c, a, b)` cyclic.
+pub(crate) fn curl_terms<'a>(sl: &'a Layout, s: &'a [f64], c: usize) -> [Term<'a>; 4] {
+    let (a, b) = ((c + 1) % 3, (c + 2) % 3);
+    let (sa, sb) = (sl.comp(s, a), sl.comp(s, b));
+    let (ba, bb) = (&sl.blocks[a], &sl.blocks[b]);
+    [
+        Term {
+            src: sa,
+            sb: ba,
+            shift: [0, 0, 0],
+            w: 1.0,
+        },
+        Term {
+            src: sb,
+            sb: bb,
+            shift: e(a),
+            w: 1.0,
+        },
+        Term {
+            src: sa,
+            sb: ba,
+            shift: e(b),
+            w: -1.0,
+        },
+        Term {
+            src: sb,
+            sb: bb,
+            shift: [0, 0, 0],
+            w: -1.0,
+        },
+    ]
+}
+
+/// The stencil of edge component `ed` of `C^T q` (`q` of layout `ql`).
+pub(crate) fn curl_t_terms<'a>(ql: &'a Layout, q: &'a [f64], ed: usize) -> [Term<'a>; 4] {
+    // Faces c1 with a = ed: r_a(x) += q_c1(x) - q_c1(x - e_b), b = c1 + 2.
+    let c1 = (ed + 2) % 3;
+    let b = (c1 + 2) % 3;
+    // Faces c2 with b = ed: r_b(x) += q_c2(x - e_a) - q_c2(x), a = c2 + 1.
+    let c2 = (ed + 1) % 3;
+    let a = (c2 + 1) % 3;
+    let (q1, q2) = (ql.comp(q, c1), ql.comp(q, c2));
+    let (b1, b2) = (&ql.blocks[c1], &ql.blocks[c2]);
+    [
+        Term {
+            src: q1,
+            sb: b1,
+            shift: [0, 0, 0],
+            w: 1.0,
+        },
+        Term {
+            src: q1,
+            sb: b1,
+            shift: neg(e(b)),
+            w: -1.0,
+        },
+        Term {
+            src: q2,
+            sb: b2,
+            shift: neg(e(a)),
+            w: 1.0,
+        },
+        Term {
+            src: q2,
+            sb: b2,
+            shift: [0, 0, 0],
+            w: -1.0,
+        },
+    ]
 }
 
 /// Unit vector along axis `d` as a signed shift.
@@ -663,39 +757,7 @@ impl Operators {
     /// layout these are exactly the boundary-tangential edges, `s = 0`).
     pub fn curl_blocks(&self, sl: &Layout, s: &[f64], ql: &Layout, q: &mut [f64]) {
         for (c, out) in ql.split_mut(q).into_iter().enumerate() {
-            let (a, b) = ((c + 1) % 3, (c + 2) % 3);
-            let (sa, sb) = (sl.comp(s, a), sl.comp(s, b));
-            let (ba, bb) = (&sl.blocks[a], &sl.blocks[b]);
-            stencil_sum(
-                out,
-                &ql.blocks[c],
-                &[
-                    Term {
-                        src: sa,
-                        sb: ba,
-                        shift: [0, 0, 0],
-                        w: 1.0,
-                    },
-                    Term {
-                        src: sb,
-                        sb: bb,
-                        shift: e(a),
-                        w: 1.0,
-                    },
-                    Term {
-                        src: sa,
-                        sb: ba,
-                        shift: e(b),
-                        w: -1.0,
-                    },
-                    Term {
-                        src: sb,
-                        sb: bb,
-                        shift: [0, 0, 0],
-                        w: -1.0,
-                    },
-                ],
-            );
+            stencil_sum(out, &ql.blocks[c], &curl_terms(sl, s, c));
         }
     }
 
@@ -703,44 +765,7 @@ impl Operators {
     /// transpose of [`Operators::curl_blocks`]; faces absent from `ql` count as zero).
     pub fn curl_t_blocks(&self, ql: &Layout, q: &[f64], rl: &Layout, r: &mut [f64]) {
         for (ed, out) in rl.split_mut(r).into_iter().enumerate() {
-            // Faces c1 with a = ed: r_a(x) += q_c1(x) - q_c1(x - e_b), b = c1 + 2.
-            let c1 = (ed + 2) % 3;
-            let b = (c1 + 2) % 3;
-            // Faces c2 with b = ed: r_b(x) += q_c2(x - e_a) - q_c2(x), a = c2 + 1.
-            let c2 = (ed + 1) % 3;
-            let a = (c2 + 1) % 3;
-            let (q1, q2) = (ql.comp(q, c1), ql.comp(q, c2));
-            let (b1, b2) = (&ql.blocks[c1], &ql.blocks[c2]);
-            stencil_sum(
-                out,
-                &rl.blocks[ed],
-                &[
-                    Term {
-                        src: q1,
-                        sb: b1,
-                        shift: [0, 0, 0],
-                        w: 1.0,
-                    },
-                    Term {
-                        src: q1,
-                        sb: b1,
-                        shift: neg(e(b)),
-                        w: -1.0,
-                    },
-                    Term {
-                        src: q2,
-                        sb: b2,
-                        shift: neg(e(a)),
-                        w: 1.0,
-                    },
-                    Term {
-                        src: q2,
-                        sb: b2,
-                        shift: [0, 0, 0],
-                        w: -1.0,
-                    },
-                ],
-            );
+            stencil_sum(out, &rl.blocks[ed], &curl_t_terms(ql, q, ed));
         }
     }
 
