@@ -21,6 +21,7 @@ pub mod operators;
 pub mod packed;
 pub mod params;
 pub mod probe;
+pub mod rhs;
 pub mod scheme;
 pub mod simd;
 pub mod simulation;

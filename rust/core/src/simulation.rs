@@ -41,8 +41,9 @@ use crate::error::{check_len, require, SolverError};
 use crate::fdm::{FdmParams, FdmSolver, FdmWorkspace, KCoef};
 use crate::fluid::{self, BodyForce, ConvectionWork, Fringe};
 use crate::grid::Grid;
-use crate::operators::{Operators, Weight};
+use crate::operators::Operators;
 use crate::params::FluidParams;
+use crate::rhs::{self, RhsFields, StageCoef};
 use crate::scheme::{Scheme, Stage};
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -133,7 +134,6 @@ pub struct Simulation {
     n_cur: Vec<f64>,
     tmpf: Vec<f64>,
     // Work arrays (edges).
-    omega: Vec<f64>,
     w: Vec<f64>,
     rhs: Vec<f64>,
     /// A stage's stream function in the spectral form of [`FdmSolver::forward`].
@@ -195,7 +195,6 @@ impl Simulation {
             u: vec![0.0; nf],
             n_cur: vec![0.0; nf],
             tmpf: vec![0.0; nf],
-            omega: vec![0.0; ne],
             w: vec![0.0; ne],
             rhs: vec![0.0; ne],
             s_hat: vec![0.0; ne],
@@ -222,20 +221,19 @@ impl Simulation {
     /// The model cost of one step after the start-up (see [`crate::probe`]), with
     /// `extra_solves` more full `K^-1` solves per stage (a forcing system's correction)
     /// that also read and write `s` once. Bytes of the explicit phase, per stage, in
-    /// array passes (F: faces, E: interior edges): `C s` (E in, F out), the face
-    /// velocity (2 F), the vorticity (`*2 q`: 2 F; `C^T`: F, E; the two weightings: 3 E),
-    /// the convection (edge products: 2 E + 2 F in, 2 E out; their sum onto faces: 2 E,
-    /// F), the fringe (3 F), `C w` (E, F), the right-hand side (5 F), `C^T` (F, E): 13 E
-    /// + 19 F; and once per step the CFL and finiteness checks (F + E).
+    /// array passes (E: interior edges, F: faces): the fused passes of [`crate::rhs`],
+    /// 8 E + 13 F ([`crate::rhs::PASSES`]); and once per step the CFL and finiteness
+    /// checks (F + E).
     pub fn step_cost(&self, extra_solves: usize) -> crate::probe::StepCost {
         let (sf, sb) = self.fdm.solve_cost();
         let (e, f) = (self.ops.edges.len as f64, self.ops.faces.len as f64);
         let stages = self.scheme.stages.len() as f64;
         let solves = (1 + extra_solves) as f64;
+        let (pe, pf) = (crate::rhs::PASSES.0 as f64, crate::rhs::PASSES.1 as f64);
         crate::probe::StepCost {
             transform_flops: stages * solves * sf,
             stream_bytes: stages
-                * (8.0 * (13.0 * e + 19.0 * f) + solves * sb + extra_solves as f64 * 16.0 * e)
+                * (8.0 * (pe * e + pf * f) + solves * sb + extra_solves as f64 * 16.0 * e)
                 + 8.0 * (e + f),
         }
     }
@@ -411,53 +409,34 @@ impl Simulation {
 
     /// Phase (a) of a stage starting at time `t`: the right-hand side of `K s' = rhs`
     /// into `self.rhs`, and the explicit terms of this evaluation (face velocities per
-    /// time) into `self.n_cur`. On return `self.u`
-    /// holds the face velocity at `t` and `self.omega` the vorticity.
+    /// time) into `self.n_cur`, in the fused passes of [`crate::rhs`]. On return
+    /// `self.u` holds the face velocity at `t`.
     fn build_rhs(&mut self, st: &Stage, t: f64, use_prev: bool) {
-        let ops = &self.ops;
         let p = &self.params;
-        let u_inf = p.motion.velocity(t);
-        ops.curl(&self.s, &mut self.qs);
-        fluid::face_velocity(ops, &self.qs, u_inf, &mut self.u);
-        fluid::vorticity(ops, &self.qs, &mut self.tmpf, &mut self.omega, &mut self.w);
-        fluid::convection(ops, &self.omega, &self.u, &mut self.conv, &mut self.n_cur);
-        if let Some(fr) = &self.fringe {
-            fr.add(ops, &self.u, u_inf, &mut self.n_cur);
-        }
-        if let Some(bf) = &self.body_force {
-            bf.add(t, &mut self.n_cur);
-        }
-        // F = *2 (qs / dt - nu alpha C w) + hs (gamma N + zeta N_prev), one pass: the
-        // explicit terms are velocities, and *2 times their fluxes (area u) is hs u.
-        ops.curl(&self.w, &mut self.tmpf);
-        let (inv_dt, va) = (1.0 / p.dt, p.nu * st.alpha);
-        let (g, z) = (st.gamma, if use_prev { st.zeta } else { 0.0 });
-        for (c, f) in ops.faces.split_mut(&mut self.tmpf).into_iter().enumerate() {
-            let b = ops.faces.blocks[c];
-            let w1: [&[f64]; 3] =
-                std::array::from_fn(|d| ops.weight(Operators::star2_weight(c, d), d));
-            let w2: [&[f64]; 3] = std::array::from_fn(|d| {
-                ops.weight(if d == c { Weight::Hs } else { Weight::One }, d)
-            });
-            let (qs, n, np) = (
-                ops.faces.comp(&self.qs, c),
-                ops.faces.comp(&self.n_cur, c),
-                ops.faces.comp(&self.n_prev, c),
-            );
-            let nx = b.shape[0];
-            let (wx1, wx2) = (&w1[0][..nx], &w2[0][..nx]);
-            f.par_chunks_mut(nx).enumerate().for_each(|(row, fr)| {
-                let (j, k) = (row % b.shape[1], row / b.shape[1]);
-                let (s1, s2) = (w1[1][j] * w1[2][k], w2[1][j] * w2[2][k]);
-                let o = row * nx;
-                let (qr, nr, pr) = (&qs[o..o + nx], &n[o..o + nx], &np[o..o + nx]);
-                for i in 0..nx {
-                    fr[i] = s1 * wx1[i] * (qr[i] * inv_dt - va * fr[i])
-                        + s2 * wx2[i] * (g * nr[i] + z * pr[i]);
-                }
-            });
-        }
-        ops.curl_t(&self.tmpf, &mut self.rhs);
+        let coef = StageCoef {
+            inv_dt: 1.0 / p.dt,
+            nu_alpha: p.nu * st.alpha,
+            gamma: st.gamma,
+            zeta: if use_prev { st.zeta } else { 0.0 },
+        };
+        rhs::stage_rhs(
+            &self.ops,
+            &mut self.conv,
+            self.fringe.as_ref(),
+            self.body_force.as_ref().map(|bf| (bf, t)),
+            p.motion.velocity(t),
+            coef,
+            RhsFields {
+                s: &self.s,
+                n_prev: &self.n_prev,
+                qs: &mut self.qs,
+                u: &mut self.u,
+                n_cur: &mut self.n_cur,
+                w: &mut self.w,
+                rhs: &mut self.rhs,
+                tmpf: &mut self.tmpf,
+            },
+        );
     }
 
     /// Advances one time step `dt` with the scheme's stages.

@@ -564,3 +564,126 @@ fn cfl_number_is_the_cellwise_maximum() {
         assert_eq!(cfl_number(&ops, &bad, dt), f64::INFINITY);
     }
 }
+
+/// The fused passes of a stage's right-hand side (`rhs::stage_rhs`) give, bit for bit,
+/// what the plain sequence gives: `C s`, the face velocity, the vorticity, the
+/// convection, the fringe and a body force one pass each, then a plain loop for the
+/// combination `*2 (qs / dt - nu alpha C w) + hs (gamma N + zeta N_prev)` and `C^T`;
+/// random fields on stretched grids whose rows are shorter and longer than a vector
+/// block, with and without a fringe and a body force.
+#[test]
+fn fused_stage_rhs_is_the_plain_sequence_bit_for_bit() {
+    use spanbo_core::fluid::{
+        convection, face_velocity, vorticity, BodyForce, ConvectionWork, Fringe,
+    };
+    use spanbo_core::operators::Weight;
+    use spanbo_core::params::FringeParams;
+    use spanbo_core::rhs::{stage_rhs, RhsFields, StageCoef};
+    for (case, n) in [[3, 4, 5], [5, 6, 4], [13, 5, 6], [37, 4, 3]]
+        .into_iter()
+        .enumerate()
+    {
+        let grid = random_grid(60 + case as u64, n);
+        let ops = Operators::new(&grid);
+        let (ne, nf) = (ops.edges.len, ops.faces.len);
+        let mut rng = Rng(5 + case as u64);
+        let s = rng.vec(ne);
+        let n_prev = rng.vec(nf);
+        let u_inf = [1.0 - rng.next(), 0.3 * rng.next(), -0.2 * rng.next()];
+        let coef = StageCoef {
+            inv_dt: 1.0 / (0.01 + 0.05 * rng.next()),
+            nu_alpha: 0.01 * rng.next(),
+            gamma: 1.5,
+            zeta: if case % 2 == 0 { -0.5 } else { 0.0 },
+        };
+        let x_end = *grid.axes[0].nodes.last().unwrap();
+        let fringe = (case != 1).then(|| {
+            Fringe::new(
+                &ops,
+                &FringeParams {
+                    start: 0.4 * x_end,
+                    full: 0.8 * x_end,
+                    strength: 2.0,
+                },
+            )
+        });
+        let body = (case >= 2).then(|| BodyForce {
+            field: rng.vec(nf),
+            factor: Box::new(|t: f64| 0.5 + t),
+        });
+        let t = 0.3;
+
+        // The plain sequence.
+        let mut qs = vec![0.0; nf];
+        ops.curl(&s, &mut qs);
+        let mut u = vec![0.0; nf];
+        face_velocity(&ops, &qs, u_inf, &mut u);
+        let (mut tmp, mut om, mut w) = (vec![0.0; nf], vec![0.0; ne], vec![0.0; ne]);
+        vorticity(&ops, &qs, &mut tmp, &mut om, &mut w);
+        let mut nn = vec![0.0; nf];
+        convection(&ops, &om, &u, &mut ConvectionWork::new(&ops), &mut nn);
+        if let Some(fr) = &fringe {
+            fr.add(&ops, &u, u_inf, &mut nn);
+        }
+        if let Some(bf) = &body {
+            bf.add(t, &mut nn);
+        }
+        let mut f = vec![0.0; nf];
+        ops.curl(&w, &mut f);
+        for c in 0..3 {
+            let b = ops.faces.blocks[c];
+            let w1: [&[f64]; 3] =
+                std::array::from_fn(|d| ops.weight(Operators::star2_weight(c, d), d));
+            let w2: [&[f64]; 3] = std::array::from_fn(|d| {
+                ops.weight(if d == c { Weight::Hs } else { Weight::One }, d)
+            });
+            for k in 0..b.shape[2] {
+                for j in 0..b.shape[1] {
+                    let (s1, s2) = (w1[1][j] * w1[2][k], w2[1][j] * w2[2][k]);
+                    for i in 0..b.shape[0] {
+                        let x = b.offset + i + b.shape[0] * (j + b.shape[1] * k);
+                        f[x] = s1 * w1[0][i] * (qs[x] * coef.inv_dt - coef.nu_alpha * f[x])
+                            + s2 * w2[0][i] * (coef.gamma * nn[x] + coef.zeta * n_prev[x]);
+                    }
+                }
+            }
+        }
+        let mut rhs = vec![0.0; ne];
+        ops.curl_t(&f, &mut rhs);
+
+        // The fused passes, into arrays holding stale values.
+        let mut fz: [Vec<f64>; 6] = [
+            rng.vec(nf),
+            rng.vec(nf),
+            rng.vec(nf),
+            rng.vec(ne),
+            rng.vec(ne),
+            rng.vec(nf),
+        ];
+        let [fq, fu, fnc, fw, frhs, ftmp] = &mut fz;
+        stage_rhs(
+            &ops,
+            &mut ConvectionWork::new(&ops),
+            fringe.as_ref(),
+            body.as_ref().map(|b| (b, t)),
+            u_inf,
+            coef,
+            RhsFields {
+                s: &s,
+                n_prev: &n_prev,
+                qs: fq,
+                u: fu,
+                n_cur: fnc,
+                w: fw,
+                rhs: frhs,
+                tmpf: ftmp,
+            },
+        );
+        assert!(max_abs(&rhs) > 0.0 && max_abs(&nn) > 0.0, "case {case}");
+        assert_eq!(&qs, fq, "qs, case {case}");
+        assert_eq!(&u, fu, "u, case {case}");
+        assert_eq!(&nn, fnc, "explicit terms, case {case}");
+        assert_eq!(&w, fw, "w, case {case}");
+        assert_eq!(&rhs, frhs, "rhs, case {case}");
+    }
+}
