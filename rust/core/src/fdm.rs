@@ -867,6 +867,7 @@ crate::wide! {
 
 crate::wide! {
     /// Whether every entry is finite (`x - x` is 0 for finite `x`, NaN otherwise).
+    #[allow(clippy::eq_op)] // x - x is the test, branch-free at the vector width
     pub(crate) fn all_finite(v: &[f64]) -> bool {
         v.chunks(64)
             .all(|c| c.iter().fold(0.0, |acc, x| acc + (x - x)) == 0.0)
