@@ -210,33 +210,34 @@ def test_flow_flags_without_what_they_need_are_refused_at_once(flags, line):
 
 
 @pytest.mark.parametrize("flags, line", REFUSED)
-def test_the_refusal_comes_before_the_run_is_imported(flags, line):
-    # numpy is loaded with the solver's case spec, which gives the options' defaults
+def test_the_refusal_comes_before_a_simulation_is_set_up(flags, line):
+    # the solver's simulation replaced by one that counts what is built
     code = (
-        "import sys\nfrom spanbo.cli import main\ntry:\n    main(sys.argv[1:])\n"
-        "except SystemExit as e:\n"
-        "    print(e.code, 'numpy' in sys.modules, 'spanbo.solver' in sys.modules)\n"
+        "import sys\nimport spanbo._solver as s\nbuilt = []\n"
+        "class Sim:\n    def __init__(self, *a, **k):\n        built.append(a)\n"
+        "s.PlateSimulation = Sim\n"
+        "from spanbo.cli import main\ntry:\n    main(sys.argv[1:])\n"
+        "except SystemExit as e:\n    print(e.code, len(built))\n"
     )
     argv = ["evaluate", "--A", "1", "--k", "0.49", *flags]
     p = subprocess.run(
         [sys.executable, "-c", code, *argv], capture_output=True, text=True, timeout=120
     )
-    out = p.stdout.split()
-    assert (out[0], out[2]) == ("2", "False") and p.stderr.startswith(line)
+    assert p.stdout.split() == ["2", "0"] and p.stderr.startswith(line)
 
 
 def test_a_plate_campaign_draws_the_flow_at_its_best_point(tmp_path, cache):
-    from types import SimpleNamespace
-
     from spanbo.campaign import Campaign
     from spanbo.config import from_dict
+    from spanbo.figures import flow_picture
 
     cfg = from_dict({"objective": {"kind": "plate"}, "plots": {"flow_picture": True}})
     camp = Campaign(cfg, tmp_path / "run", progress=False)
     camp.objective.cache_dir = str(cache)
     camp.objective.t_skip, camp.objective.t_end = 0.1, 0.3  # a short run of the best point
-    camp._flow_picture(SimpleNamespace(best_x={"A": A, "k": K}))
-    png = (tmp_path / "run" / "figures" / "flow_best.png").read_bytes()
+    path = flow_picture(camp.objective, {"A": A, "k": K}, camp.out.figures)
+    assert path == tmp_path / "run" / "figures" / "flow_best.png"
+    png = path.read_bytes()
     assert png.startswith(b"\x89PNG\r\n\x1a\n") and len(png) > 20_000
 
 

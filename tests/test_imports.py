@@ -15,7 +15,9 @@ is used so that a run without it works and ``import spanbo`` stays light:
   benchmark suite's peers (``[bench]``);
 - ``matplotlib`` (and its ``mpl_toolkits``): installed, but only figures need it;
   importing it costs more than the rest of a run's imports, and the Python API must
-  not load it for a run that draws nothing (tests/test_api.py).
+  not load it for a run that draws nothing (tests/test_api.py);
+- a module of the package that imports one of these at its top (``dask_quiet``,
+  which subclasses Dask's scheduler and worker): it is as optional as they are.
 
 Two edges are not edges of the graph: an import of the package itself (``from .
 import __version__``: Python initialises a package before any of its modules), and the
@@ -90,17 +92,24 @@ def graph() -> tuple[dict[str, set[str]], list[str]]:
     """The package's import graph (module -> modules it imports) and the
     function-local imports that are not of an optional dependency."""
     mods = modules()
+    found = {m: imports(m, path, init) for m, (path, init) in mods.items()}
+    optional = OPTIONAL | {
+        m
+        for m, imp in found.items()
+        if any(f is None and t.split(".")[0] in OPTIONAL for t, f, _ in imp)
+    }
     edges: dict[str, set[str]] = {m: set() for m in mods}
     bad = []
-    for m, (path, init) in mods.items():
-        for target, func, line in imports(m, path, init):
+    for m in mods:
+        for target, func, line in found[m]:
             t = target
             while t and t not in mods:  # "spanbo.x.f" -> the module spanbo.x
                 t = t.rpartition(".")[0]
             if func is not None:
                 top = target.split(".")[0]
                 where = f"{m}:{line} in {func}(): import {t or target}"
-                if top not in OPTIONAL and (m, func, t) not in LAZY_EXPORTS and where not in bad:
+                lazy = top in optional or t in optional or (m, func, t) in LAZY_EXPORTS
+                if not lazy and where not in bad:
                     bad.append(where)
             if not t or t == ROOT or t == m or (m, func, t) in LAZY_EXPORTS:
                 continue

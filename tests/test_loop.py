@@ -194,7 +194,7 @@ class _Shuffled:
         self.jobs = {}
 
     def submit(self, objective, x, progress=None):
-        from spanbo.campaign import evaluate
+        from spanbo.objectives.base import evaluate
 
         handle = object()
         self.jobs[handle] = evaluate(objective, x)

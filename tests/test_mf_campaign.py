@@ -103,7 +103,7 @@ class NewestFirst:
         return self.count
 
     def wait_any(self, handles):
-        from spanbo.campaign import evaluate
+        from spanbo.objectives.base import evaluate
 
         h = max(handles)
         objective, x = self.jobs.pop(h)

@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 
 from spanbo.config import from_dict, load
+from spanbo.figures import plot_run
 from spanbo.history import read_rows
 from spanbo.loop import STATE_VERSION
-from spanbo.plots import _label_points, objective_label, plot_run, plt, reference
+from spanbo.plots import _label_points, objective_label, pyplot, reference
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -65,6 +66,7 @@ def test_the_objective_is_named_and_the_reference_drawn_only_for_the_study_case(
 
 
 def test_a_cluster_of_points_gets_one_label():
+    plt = pyplot()
     fig, ax = plt.subplots()
     ax.set_xlim(0, 1), ax.set_ylim(0, 1)
     cluster = [(0.5 + 1e-3 * i, 0.5) for i in range(10)]

@@ -237,7 +237,8 @@ def test_sigterm_stops_the_force_system_build_at_once(tmp_path):
     import threading
     import time
 
-    from spanbo.solver import call_stoppable, sigterm_as_exit
+    from spanbo.exits import sigterm_as_exit
+    from spanbo.solver import call_stoppable
 
     spec = PlateSpec(A=1.0, k=0.49, resolution="standard", t_skip=0.1, t_end=0.2)
     timer = threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGTERM))

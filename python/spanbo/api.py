@@ -21,24 +21,13 @@ from pathlib import Path
 from . import loop
 from .campaign import Campaign
 from .config import Config
+from .figures import draw_run
 from .objectives.base import Evaluation
 from .problem import check_finite, configure
 from .result import Result
+from .threads import blas_one_thread
 
 __all__ = ["Campaign", "Optimizer", "Result", "maximize", "minimize"]
-
-
-def _blas_one_thread():
-    """One BLAS thread while the optimiser runs (many small dense operations), as the
-    command line has; restored afterwards."""
-    try:
-        from threadpoolctl import threadpool_limits
-
-        return threadpool_limits(1, user_api="blas")
-    except ImportError:  # pragma: no cover - a declared dependency
-        import contextlib
-
-        return contextlib.nullcontext()
 
 
 def maximize(
@@ -106,8 +95,10 @@ def _run(func, bounds, run_dir, progress: bool, verbose: bool, **settings) -> Re
             raise TypeError(f"{name}: must be True or False, got {v!r}")
     echo = print if verbose else None
     camp = Campaign(func, run_dir, progress=progress, echo=echo, bounds=bounds, **settings)
-    with _blas_one_thread():
-        return camp.run()
+    with blas_one_thread():  # as the command line has; restored afterwards
+        res = camp.run()
+        draw_run(camp, res, quiet=not progress)  # the run directory's figures, if any
+    return res
 
 
 class Optimizer:
@@ -148,7 +139,7 @@ class Optimizer:
                 f"ask: the {len(o.s.initial)} points of the initial design are asked and "
                 "no value has been told yet; tell at least one before asking again"
             )
-        with _blas_one_thread():
+        with blas_one_thread():
             p = self._opt.ask()
         self._asked.setdefault(tuple(p.x), []).append(p.id)
         return dict(zip(self.names, p.x, strict=True))
@@ -177,7 +168,7 @@ class Optimizer:
         pid = ids.pop(0)
         if not ids:
             del self._asked[key]
-        with _blas_one_thread():
+        with blas_one_thread():
             self._opt.tell(pid, ev)
 
     def _key(self, x) -> tuple[float, ...]:
@@ -232,7 +223,7 @@ class Optimizer:
         ``minimize``, the minimum), with its mean and standard deviation."""
         if self._opt.best()[1] is None:
             raise ValueError("predicted_optimum: no value told yet")
-        with _blas_one_thread():
+        with blas_one_thread():
             x, mean, sd = self._opt.predicted_optimum()
         return dict(zip(self.names, map(float, x), strict=True)), self._sign * mean, sd
 

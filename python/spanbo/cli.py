@@ -7,35 +7,61 @@ import json
 import math
 import os
 import sys
+import time
+from dataclasses import replace
 from pathlib import Path
 
 import click
+from tqdm import tqdm
 
 from . import __version__
-from .config import MAX_THREADS, MAX_WORKERS, ConfigError
-from .defaults import RESOLUTION, RESOLUTIONS, SNAPSHOT_EVERY, plate_default
+from ._solver import PlateSimulation, SolverError
+from .campaign import Campaign
+from .config import MAX_THREADS, MAX_WORKERS, from_dict, load
+from .defaults import (
+    DEFAULT_NAME,
+    PICTURE_REGION,
+    RESOLUTION,
+    RESOLUTIONS,
+    SNAPSHOT_EVERY,
+    default_config,
+    plate_default,
+)
+from .executors import make_executor, preflight
+from .exits import BAD_INPUT, INTERRUPTED, SOLVER_STOPPED, TERMINATED, ConfigError, sigterm_as_exit
+from .figures import draw_run, plot_run
+from .flow import FLOW_DIR, FLOW_PVD, PLATE_PVD, SnapshotSeries, flow_box
+from .flowpicture import draw_flow, missing_library
+from .machine import describe, limits
+from .mf_campaign import MFCampaign, run_single_fidelity
+from .mf_loop import run_multi_fidelity
+from .plots import force_histories, is_evaluation_dir
+from .report import report_run
+from .rundir import load_run
+from .solver import (
+    CHECKPOINT_NAME,
+    FactorCache,
+    PlateSpec,
+    RunCheckpoint,
+    SpecError,
+    check_spec,
+    default_cache_dir,
+    peak_rss_mb,
+    run_plate,
+    write_outputs,
+)
+from .threads import blas_one_thread
+from .validation import run_re100
 
 
 class BadInput(click.ClickException):
     """Bad input: one line on stderr, exit code 2."""
 
-    exit_code = 2
+    exit_code = BAD_INPUT
 
     def show(self, file=None) -> None:
         # one line, whatever the message quotes (a key or a value with a newline)
         click.echo("error: " + " ".join(self.format_message().splitlines()), err=True)
-
-
-def _solver_error():
-    try:
-        from ._solver import SolverError
-
-        return SolverError
-    except ImportError:  # pragma: no cover - a build without the extension
-        return RuntimeError
-
-
-SolverStopped = _solver_error()
 
 
 def guarded(fn):
@@ -48,24 +74,14 @@ def guarded(fn):
             return fn(*a, **kw)
         except ConfigError as e:
             raise BadInput(str(e)) from None
-        except SolverStopped as e:
+        except SolverError as e:
             click.echo(f"error: solver stopped: {e}", err=True)
-            sys.exit(1)
+            sys.exit(SOLVER_STOPPED)
         except KeyboardInterrupt:
             click.echo("interrupted; run the same command again to resume", err=True)
-            sys.exit(130)
+            sys.exit(INTERRUPTED)
 
     return wrapper
-
-
-def _limit_blas_threads() -> None:
-    """One process, many small dense operations: BLAS threads only oversubscribe."""
-    try:
-        from threadpoolctl import threadpool_limits
-
-        threadpool_limits(1, user_api="blas")
-    except ImportError:  # pragma: no cover
-        pass
 
 
 def _jsonable(v):
@@ -107,15 +123,9 @@ def main() -> None:
 
 
 def _run_campaign(cfg, out, quiet: bool, as_json: bool) -> None:
-    from .campaign import Campaign
-    from .executors import make_executor, preflight
-    from .solver import sigterm_as_exit
-
-    _limit_blas_threads()
+    blas_one_thread()  # for the rest of the process
     preflight(cfg)
     if cfg.fidelity.on:
-        from .mf_campaign import MFCampaign
-
         camp = MFCampaign(cfg, out, progress=not quiet)
     else:
         camp = Campaign(cfg, out, progress=not quiet)
@@ -123,14 +133,15 @@ def _run_campaign(cfg, out, quiet: bool, as_json: bool) -> None:
         with sigterm_as_exit():
             camp.open()  # the run directory's lock and checks, before any worker starts
             res = camp.run(make_executor(cfg, out))
+            draw_run(camp, res, quiet)
     except SystemExit as e:
-        if e.code != 143:
+        if e.code != TERMINATED:
             raise
         # SIGTERM (a batch system's time limit): the evaluations in flight were stopped
         # and saved their state; history.csv holds every finished one
         where = f" (--out {out})" if out else ""
         click.echo(f"stopped by SIGTERM; run the same command{where} again to resume", err=True)
-        sys.exit(143)
+        sys.exit(TERMINATED)
     _print_result(res, as_json)
 
 
@@ -165,11 +176,6 @@ def _run_campaign(cfg, out, quiet: bool, as_json: bool) -> None:
 @guarded
 def optimize(config, out, workers, threads, max_evaluations, quiet, as_json):
     """Run the optimisation that CONFIG (TOML) describes; without CONFIG, the default."""
-    from dataclasses import replace
-
-    from .config import from_dict, load
-    from .defaults import DEFAULT_NAME, default_config
-
     if config is None:
         cfg, name = from_dict(default_config()), DEFAULT_NAME
     else:
@@ -225,8 +231,6 @@ def test_function(
     name, seed, initial, iterations, margin_units, budget, single_fidelity, out, quiet, as_json
 ):
     """Run the optimiser on an analytic problem (the study's check problem: cosine)."""
-    from .config import from_dict
-
     if name in MF_PROBLEMS:
         _run_multi_fidelity(name, budget, single_fidelity, seed, out, quiet, as_json)
         return
@@ -244,13 +248,11 @@ def test_function(
 
 
 def _run_multi_fidelity(name, budget, single_fidelity, seed, out, quiet, as_json) -> None:
-    from .mf_loop import run_multi_fidelity, run_single_fidelity
-
     if budget is None:
         raise BadInput(f"--budget: required for {name}")
     if out is not None:
         raise BadInput(f"--out: not available for {name}")
-    _limit_blas_threads()
+    blas_one_thread()  # for the rest of the process
     echo = None if quiet else click.echo
     if single_fidelity:
         if budget != int(budget) or budget < 3:
@@ -288,8 +290,6 @@ def _run_multi_fidelity(name, budget, single_fidelity, seed, out, quiet, as_json
 def plot(dirs, out):
     """(Re)draw the figures of a run directory from its history; or, for `spanbo
     evaluate --out` directories, their force histories in one figure."""
-    from .plots import force_histories, is_evaluation_dir
-
     if all(is_evaluation_dir(Path(d)) for d in dirs):
         if out is None and len(dirs) > 1:
             raise BadInput("--out: give the figure file when comparing several runs")
@@ -300,11 +300,8 @@ def plot(dirs, out):
         return
     if len(dirs) > 1:
         raise BadInput("plot: several directories only for `spanbo evaluate` runs")
-    from .campaign import load_run
-    from .plots import plot_run
-
     load_run(dirs[0])
-    _limit_blas_threads()
+    blas_one_thread()  # for the rest of the process
     for p in plot_run(Path(dirs[0])):
         click.echo(str(p))
 
@@ -315,19 +312,11 @@ def plot(dirs, out):
 @guarded
 def report(run_dir, as_json):
     """Best evaluated point, the surrogate's optimum and a table of all evaluations."""
-    from .report import report_run
-
-    _limit_blas_threads()
+    blas_one_thread()  # for the rest of the process
     text, summary = report_run(Path(run_dir))
     click.echo(text)
     if as_json:
         click.echo(json.dumps(_jsonable(summary)))
-
-
-def _spec_or_exit(**kw):
-    from .solver import PlateSpec
-
-    return PlateSpec(**kw)
 
 
 # PlateSpec's fields -> the flags of `spanbo evaluate` that set them
@@ -344,8 +333,6 @@ _FLAGS = {
 
 def _check_spec_flags(spec) -> None:
     """A case the solver refuses, as one BadInput line naming the flag the user typed."""
-    from .solver import SpecError, check_spec
-
     try:
         check_spec(spec)
     except SpecError as e:
@@ -364,8 +351,6 @@ def _solver_progress(quiet: bool, total_hint: int | None = None):
     not a terminal), or nothing."""
     if quiet:
         return None, None
-    from tqdm import tqdm
-
     tty = sys.stderr.isatty()
     bar = tqdm(
         total=total_hint,
@@ -484,21 +469,8 @@ def evaluate(
         raise BadInput("--picture: needs --out DIR (where flow.png is written)")
     if snapshot_every is not None and not snapshot:
         raise BadInput("--snapshot-every: only with --snapshot")
-    if picture:
-        from .flowpicture import missing_library
-
-        if missing := missing_library():
-            raise BadInput(f"--picture: {missing}")
-    from .flow import FLOW_DIR, FLOW_PVD, PLATE_PVD, SnapshotSeries
-    from .solver import (
-        CHECKPOINT_NAME,
-        RunCheckpoint,
-        default_cache_dir,
-        run_plate,
-        sigterm_as_exit,
-        write_outputs,
-    )
-
+    if picture and (missing := missing_library()):
+        raise BadInput(f"--picture: {missing}")
     checkpoint = None
     if out:
         outp = Path(out)
@@ -512,7 +484,7 @@ def evaluate(
         if held and (CHECKPOINT_NAME not in held or held - resumable):
             raise BadInput(f"--out: {outp} is not empty")
         checkpoint = RunCheckpoint(outp / CHECKPOINT_NAME, 60.0 * checkpoint_every)
-    spec = _spec_or_exit(
+    spec = PlateSpec(
         A=amplitude,
         k=k,
         resolution=resolution,
@@ -545,21 +517,15 @@ def evaluate(
                 "run the same command again to continue",
                 err=True,
             )
-            sys.exit(143 if isinstance(e, SystemExit) else 130)
+            sys.exit(TERMINATED if isinstance(e, SystemExit) else INTERRUPTED)
         raise
     finally:
         if bar is not None:
             bar.close()
     if out:
         write_outputs(Path(out), spec, res)
-        from .plots import force_histories
-
         force_histories([Path(out)], Path(out) / "forces.png")
         if picture:
-            from .defaults import PICTURE_REGION
-            from .flow import flow_box
-            from .flowpicture import draw_flow
-
             title = f"A = {amplitude:g}, k = {k:g}, {resolution} grid"
             if not quiet:
                 click.echo(f"drawing {Path(out) / 'flow.png'}", err=True)
@@ -618,12 +584,6 @@ def bench(resolution, steps, amplitude, k, cache_dir, as_json):
     in the same run: seconds per step, the step's model flops and bytes, its roofline
     (transforms at the DGEMM rate plus the other passes at the copy rate) and the
     fraction of it achieved; setup time (force-system build) and peak memory."""
-    import time
-
-    from ._solver import PlateSimulation
-    from .machine import describe, limits
-    from .solver import FactorCache, PlateSpec, peak_rss_mb
-
     m = limits()
     click.echo(f"machine: {describe(m)}")
     spec = PlateSpec(A=amplitude, k=k, resolution=resolution, t_end=1e6)
@@ -702,8 +662,6 @@ def bench(resolution, steps, amplitude, k, cache_dir, as_json):
 def validate(case, resolution, aoa, t_end, out, as_json):
     """The stationary AR = 2 plate at Re = 100 against the published data: C_L and C_D
     averaged over the last 5 time units (t in [15, 20] by default)."""
-    from .validation import run_re100
-
     rows = run_re100(resolution, list(aoa), t_end, out, echo=lambda s: click.echo(s))
     if as_json:
         click.echo(json.dumps(rows))

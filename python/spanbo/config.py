@@ -8,14 +8,23 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import re
+import shlex
+import shutil
+import string
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, get_args, get_origin, get_type_hints
 
+import numpy as np
+import tomli_w
+
 from .acquisition import DEFAULT_PORTFOLIO, portfolio
 from .defaults import (
     METHOD,
+    PLATE_PRIOR_COSTS,
     PRESETS,
     RESOLUTION,
     RESOLUTIONS,
@@ -25,15 +34,19 @@ from .defaults import (
     rule,
     within,
 )
+from .exits import ConfigError
+from .flowpicture import missing_library
+from .gp import GPSettings
+from .history import is_reserved
+from .mf_loop import design_cost
+from .objectives import ANALYTIC, MULTI_FIDELITY
+from .optim import MaximiserSettings
+from .solver import PlateSpec, SpecError, check_spec
 
 _SEED = PRESETS[METHOD]
 
 
 MF_KINDS = ("forrester-mf", "branin-mf", "hartmann3-mf")
-
-
-class ConfigError(ValueError):
-    """A bad configuration value; ``str()`` is one line naming the key."""
 
 
 # Upper limits, so that an extreme value is refused at once rather than run for hours
@@ -149,6 +162,20 @@ class OptimizerConfig:
     duplicate_tol: float = 1e-4
     fantasy: str = "believer"  # pending points in parallel runs: believer or liar
     portfolio: tuple[str, ...] = DEFAULT_PORTFOLIO  # the hedge's members, by name
+
+    def gp_settings(self) -> GPSettings:
+        """The surrogate's settings (kernel, ARD, restarts, prior mean, noise)."""
+        return GPSettings(
+            kernel=self.kernel,
+            ard=self.ard,
+            restarts=self.restarts,
+            prior_mean=self.prior_mean,
+            noise=self.noise or None,
+        )
+
+    def max_settings(self) -> MaximiserSettings:
+        """The settings of the maximisation of the acquisitions and the mean."""
+        return MaximiserSettings(self.raw_samples, self.starts, self.duplicate_tol)
 
     def validate(self, p: str) -> None:
         _check(self.method in PRESETS, f"{p}.method", "must be one of " + ", ".join(PRESETS))
@@ -277,9 +304,11 @@ class FidelityConfig:
     def on(self) -> bool:
         return bool(self.levels)
 
-    def validate(self, p: str) -> None:
-        import re
+    def _check_per_level(self, values, key: str, what: str) -> None:
+        n = len(self.levels)
+        _check(len(values) == n, key, f"one {what} per level ({n}), got {len(values)}")
 
+    def validate(self, p: str) -> None:
         _check(len(self.levels) >= 2, f"{p}.levels", "at least two levels, cheapest first")
         for i, name in enumerate(self.levels):
             _check(
@@ -294,11 +323,7 @@ class FidelityConfig:
             f"the total cost in top-level evaluations, required, in (0, {MAX_BUDGET:g}]",
         )
         if self.prior_costs:
-            _check(
-                len(self.prior_costs) == len(self.levels),
-                f"{p}.prior_costs",
-                f"one cost per level ({len(self.levels)}), got {len(self.prior_costs)}",
-            )
+            self._check_per_level(self.prior_costs, f"{p}.prior_costs", "cost")
             _check(
                 all(math.isfinite(c) and 0 < c <= 1e12 for c in self.prior_costs),
                 f"{p}.prior_costs",
@@ -306,11 +331,7 @@ class FidelityConfig:
             )
         _check(self.cost in COST_SOURCES, f"{p}.cost", "must be 'measured' or 'prior'")
         if self.initial:
-            _check(
-                len(self.initial) == len(self.levels),
-                f"{p}.initial",
-                f"one size per level ({len(self.levels)}), got {len(self.initial)}",
-            )
+            self._check_per_level(self.initial, f"{p}.initial", "size")
             _check(
                 all(2 <= n <= MAX_INITIAL for n in self.initial),
                 f"{p}.initial",
@@ -346,8 +367,6 @@ class Config:
 
     @property
     def bounds(self):
-        import numpy as np
-
         return np.array([[v[1], v[2]] for v in self.variables], dtype=float)
 
     @property
@@ -469,8 +488,6 @@ def _with_preset(raw: dict[str, Any]) -> dict[str, Any]:
 
 
 def _variables(raw: Any) -> tuple[tuple[str, float, float], ...]:
-    from .history import is_reserved
-
     _check(isinstance(raw, dict), "variables", "must be a table of name = [low, high]")
     out = []
     for name, b in raw.items():
@@ -487,8 +504,6 @@ def _variables(raw: Any) -> tuple[tuple[str, float, float], ...]:
 
 
 def default_variables(obj: ObjectiveConfig) -> tuple[tuple[str, float, float], ...]:
-    from .objectives import ANALYTIC
-
     if obj.kind in ANALYTIC:
         cls = ANALYTIC[obj.kind]
         return tuple(
@@ -545,7 +560,6 @@ def from_dict(raw: dict[str, Any]) -> Config:
             _check_plate(dataclasses.replace(obj, resolution=level), kw["variables"])
     if kw.get("plots", PlotsConfig()).flow_picture:
         _check(obj.kind == "plate", "plots.flow_picture", "only for objective.kind = 'plate'")
-        from .flowpicture import missing_library
 
         missing = missing_library()
         _check(missing is None, "plots.flow_picture", str(missing))
@@ -579,8 +593,6 @@ def _check_fidelity(raw: dict, obj: ObjectiveConfig, fid: FidelityConfig, kw: di
         order = [PLATE_LEVELS.index(n) for n in levels]
         _check(order == sorted(order), "fidelity.levels", "cheapest first: quick, standard, fine")
     elif obj.kind in MF_KINDS:
-        from .objectives import MULTI_FIDELITY
-
         own = MULTI_FIDELITY[obj.kind].levels
         for i, name in enumerate(levels):
             _check(
@@ -611,7 +623,6 @@ def _check_fidelity(raw: dict, obj: ObjectiveConfig, fid: FidelityConfig, kw: di
         )
     o = kw.get("optimizer", OptimizerConfig())
     _check(o.fantasy == "believer", "optimizer.fantasy", "only 'believer' with [fidelity]")
-    from .mf_loop import design_cost
 
     costs = prior_costs(obj, fid)
     dim = len(kw["variables"])
@@ -630,12 +641,8 @@ def prior_costs(obj: ObjectiveConfig, fid: FidelityConfig) -> tuple[float, ...]:
     if fid.prior_costs:
         return tuple(fid.prior_costs)
     if obj.kind == "plate":
-        from .defaults import PLATE_PRIOR_COSTS
-
         return tuple(PLATE_PRIOR_COSTS[n] for n in fid.levels)
     if obj.kind in MF_KINDS:
-        from .objectives import MULTI_FIDELITY
-
         cls = MULTI_FIDELITY[obj.kind]
         return tuple(cls.costs[cls.levels.index(n)] for n in fid.levels)
     return (1.0,) * len(fid.levels)  # pragma: no cover - refused by _check_fidelity
@@ -645,8 +652,6 @@ def _check_template(command: str, variables, levels=()) -> None:
     """The command template names only design variables (and ``{fidelity}`` when there
     are levels) and renders (as the command objective renders it) with every variable
     at its bounds."""
-    import string
-
     key = "objective.command"
     try:
         used = {f for _, f, _, _ in string.Formatter().parse(command) if f is not None}
@@ -673,10 +678,6 @@ def _check_template(command: str, variables, levels=()) -> None:
 def _check_program(obj: ObjectiveConfig, variables, levels=()) -> None:
     """On this machine (a local executor): ``workdir`` exists, and without a shell the
     program is found (by path, or on PATH)."""
-    import os
-    import shlex
-    import shutil
-
     if obj.workdir:
         _check(Path(obj.workdir).is_dir(), "objective.workdir", f"no directory {obj.workdir!r}")
     if obj.shell:
@@ -702,8 +703,6 @@ def _check_plate(obj: ObjectiveConfig, variables) -> None:
     """The design box lies within the solver's limits of A and k, and the solver accepts
     its corners (A and k at both bounds) with this angle of attack, Reynolds number and
     resolution."""
-    from .solver import PlateSpec, SpecError, check_spec
-
     b = {n: (lo, hi) for n, lo, hi in variables}
     for name in ("A", "k"):
         lo, hi = b[name]
@@ -754,8 +753,6 @@ def load(path: str | Path) -> Config:
 def to_toml(cfg: Config) -> str:
     """The fully resolved configuration as TOML (every key, defaults included), written
     by tomli-w so that any string (newlines, quotes, non-ASCII names) reads back."""
-    import tomli_w
-
     d = cfg.to_dict()
     doc = {"seed": d["seed"]}
     for sec in ("objective", "variables", "design", "optimizer", "executor", "plots"):

@@ -30,15 +30,20 @@ from __future__ import annotations
 import functools
 import getpass
 import hashlib
+import importlib.util
 import os
+import socket
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
+from urllib.parse import urlsplit
 
-from .config import ConfigError
-from .executors import _limit_threads, _run, threads_per_worker
+from .exits import ConfigError
 from .objectives.base import Evaluation
+from .threads import VARIABLES, limit_threads, threads_per_worker
+from .worker import run_evaluation
 
 # seconds a job's worker may take to start and reach its scheduler before it exits
 # (importing numpy, scipy and dask from a busy shared file system can take minutes)
@@ -66,8 +71,6 @@ def _import_distributed():
 def _installed(module: str) -> bool:
     """Whether ``module`` can be imported, without importing it (distributed is slow to
     import)."""
-    import importlib.util
-
     try:
         return importlib.util.find_spec(module) is not None
     except ValueError:  # already imported, without a spec
@@ -77,9 +80,6 @@ def _installed(module: str) -> bool:
 def _check_reachable(address: str) -> None:
     """Refuse an address no scheduler answers on within a few seconds, before Dask's own
     connection retries (30 s by default) begin."""
-    import socket
-    from urllib.parse import urlsplit
-
     key = "executor.address"
     url = urlsplit(address if "://" in address else "tcp://" + address)
     if url.scheme not in ("tcp", "tls"):
@@ -140,11 +140,7 @@ def jobqueue_kwargs(cfg_executor, threads: int, out: str | Path | None = None) -
         kw["walltime"] = e.walltime
     if e.account:
         kw["account"] = e.account
-    kw["job_script_prologue"] = [
-        f"export OMP_NUM_THREADS={threads}",
-        f"export RAYON_NUM_THREADS={threads}",
-        f"export SPANBO_THREADS={threads}",
-    ]
+    kw["job_script_prologue"] = [f"export {v}={threads}" for v in VARIABLES]
     return kw
 
 
@@ -170,8 +166,6 @@ def cancel_leftover_jobs(name: str) -> list[str]:
 def test_job_script(script: str) -> str | None:
     """What SLURM says against a job script (``sbatch --test-only``: a wrong partition,
     account, walltime or memory), or None when it would accept it."""
-    import tempfile
-
     with tempfile.NamedTemporaryFile("w", suffix=".sh") as f:
         f.write(script)
         f.flush()
@@ -189,7 +183,7 @@ def test_job_script(script: str) -> str | None:
 
 def _run_in_job(objective, x: dict, threads: int, progress: str | None = None) -> Evaluation:
     """An evaluation on a Dask worker; a batch job's id goes into its info."""
-    ev = _run(objective, x, threads, progress)
+    ev = run_evaluation(objective, x, threads, progress)
     job = os.environ.get("SLURM_JOB_ID") or os.environ.get("PBS_JOBID")
     if job:
         ev.info.setdefault("job", job)
@@ -246,16 +240,7 @@ class DaskExecutor:
             self.cluster.scale(jobs=self.jobs)
             self.client = Client(self.cluster)
         else:
-            env = {
-                v: str(self.threads)
-                for v in (
-                    "OMP_NUM_THREADS",
-                    "OPENBLAS_NUM_THREADS",
-                    "MKL_NUM_THREADS",
-                    "RAYON_NUM_THREADS",
-                    "SPANBO_THREADS",
-                )
-            }
+            env = dict(limit_threads(self.threads, {}))
             if e.dashboard:
                 self.cluster = LocalCluster(
                     n_workers=e.workers,
@@ -266,11 +251,11 @@ class DaskExecutor:
                     env=env,
                 )
             else:
-                from .dask_quiet import quiet_local_cluster
+                from .dask_quiet import quiet_local_cluster  # needs distributed
 
                 self.cluster = quiet_local_cluster(e.workers, env)
             self.client = Client(self.cluster)
-        self.client.register_worker_callbacks(functools.partial(_limit_threads, self.threads))
+        self.client.register_worker_callbacks(functools.partial(limit_threads, self.threads))
 
     def submit(self, objective, x, progress=None):
         return self.client.submit(_run_in_job, objective, x, self.threads, progress, pure=False)

@@ -5,6 +5,7 @@ progress.py). A worker that dies or an evaluation that raises becomes a failed
 
 from __future__ import annotations
 
+import multiprocessing as mp
 import os
 import signal
 from collections.abc import Hashable
@@ -12,7 +13,12 @@ from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Protocol, runtime_checkable
 
-from .objectives.base import Evaluation, Objective
+from .dask_executor import DaskExecutor, check_available
+from .exits import TERMINATED, exit_on_sigterm
+from .objectives.base import Evaluation, Objective, evaluate
+from .objectives.supervise import die_with_parent
+from .threads import limit_threads, threads_per_worker
+from .worker import run_evaluation
 
 
 @runtime_checkable
@@ -42,53 +48,15 @@ class Executor(Protocol):
     def shutdown(self) -> None: ...
 
 
-def cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # pragma: no cover - non-Linux
-        return os.cpu_count() or 1
-
-
-def threads_per_worker(workers: int, threads: int = 0) -> int:
-    """Threads one evaluation may use so that workers x threads <= cores."""
-    return threads if threads > 0 else max(1, cores() // max(1, workers))
-
-
-def _limit_threads(n: int) -> None:
-    for var in (
-        "OMP_NUM_THREADS",
-        "OPENBLAS_NUM_THREADS",
-        "MKL_NUM_THREADS",
-        "RAYON_NUM_THREADS",
-        "SPANBO_THREADS",
-    ):
-        os.environ[var] = str(n)
-
-
 def _init_worker(threads: int, driver_pid: int) -> None:
     """Set-up of a pool worker: thread limits; SIGTERM raises SystemExit, so a stopped
     evaluation cleans up (a plate run saves its checkpoint, a command's child process is
     killed); and on Linux the kernel sends that SIGTERM when the driver dies, even by
     SIGKILL, so no worker outlives its campaign."""
-    from .objectives.supervise import die_with_parent
-    from .solver import exit_on_sigterm
-
-    _limit_threads(threads)
+    limit_threads(threads)
     signal.signal(signal.SIGTERM, exit_on_sigterm)
     if not die_with_parent(driver_pid):
-        os._exit(143)
-
-
-def _run(objective: Objective, x: dict, threads: int, progress: str | None = None) -> Evaluation:
-    from .campaign import evaluate
-
-    objective.set_threads(threads)
-    try:
-        return evaluate(objective, x, progress)
-    except SystemExit:
-        # stopped by SIGTERM after the evaluation cleaned up: leave the pool rather
-        # than return to it (its driver is stopping or gone)
-        os._exit(143)
+        os._exit(TERMINATED)
 
 
 class InlineExecutor:
@@ -111,8 +79,6 @@ class InlineExecutor:
         objective, x, progress = self._jobs.pop(h)
         if self.threads:
             objective.set_threads(self.threads)
-        from .campaign import evaluate
-
         return [(h, evaluate(objective, x, progress))]
 
     def shutdown(self) -> None:
@@ -126,8 +92,6 @@ class ProcessExecutor:
     before they are recorded as failed."""
 
     def __init__(self, workers: int, threads: int = 0, retries: int = 1):
-        import multiprocessing as mp
-
         self.capacity = workers
         self.threads = threads_per_worker(workers, threads)
         self.retries = retries
@@ -144,7 +108,7 @@ class ProcessExecutor:
         )
 
     def submit(self, objective, x, progress=None):
-        fut = self._pool.submit(_run, objective, x, self.threads, progress)
+        fut = self._pool.submit(run_evaluation, objective, x, self.threads, progress)
         handle = object()
         self._jobs[handle] = [fut, objective, x, 0, progress]
         return handle
@@ -177,7 +141,7 @@ class ProcessExecutor:
                     continue
                 if job[3] < self.retries:
                     job[3] += 1
-                    job[0] = self._pool.submit(_run, job[1], job[2], self.threads, job[4])
+                    job[0] = self._pool.submit(run_evaluation, job[1], job[2], self.threads, job[4])
                 else:
                     out.append((h, Evaluation.failed("worker process died")))
                     del self._jobs[h]
@@ -205,8 +169,6 @@ def preflight(cfg) -> None:
     cannot start: Dask not installed, or no scheduler at ``address``."""
     e = cfg.executor
     if e.kind == "dask":
-        from .dask_executor import check_available
-
         check_available(e)
 
 
@@ -214,8 +176,6 @@ def make_executor(cfg, out=None):
     """The executor a config asks for (``out``: the run directory, if any)."""
     e = cfg.executor
     if e.kind == "dask":
-        from .dask_executor import DaskExecutor
-
         return DaskExecutor(e, out)
     if e.workers == 1:
         return InlineExecutor(e.threads)

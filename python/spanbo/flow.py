@@ -29,6 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy.ndimage import map_coordinates
 
 from .durable import write_atomic
 
@@ -103,8 +104,6 @@ def _derived(u: np.ndarray, centres, cells) -> tuple[np.ndarray, np.ndarray, np.
 def _resample(a: np.ndarray, centres, axes) -> np.ndarray:
     """Trilinear interpolation of ``a`` (..., nz, ny, nx) on the rectilinear points
     ``centres`` (x, y, z) at the uniform points ``axes`` (x, y, z)."""
-    from scipy.ndimage import map_coordinates
-
     idx = [np.interp(axes[d], centres[d], np.arange(len(centres[d]))) for d in range(3)]
     z, y, x = np.meshgrid(idx[2], idx[1], idx[0], indexing="ij")
     coords = np.stack([z, y, x])

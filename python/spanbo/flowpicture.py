@@ -12,9 +12,11 @@ so that it follows the flow's strength rather than its single largest value.
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 import numpy as np
+from scipy.ndimage import map_coordinates
 
 from .defaults import PICTURE_Q_FRACTION, PICTURE_Q_PERCENTILE
 from .flow import FlowBox, plate_quads
@@ -27,8 +29,6 @@ VIEW = (35.0, -55.0)  # elevation and azimuth (degrees) of the camera, y up
 def missing_library() -> str | None:
     """None when the picture can be drawn; else what to install (checked without
     importing scikit-image, so a refusal comes at once)."""
-    import importlib.util
-
     if importlib.util.find_spec("skimage") is None:
         return f"needs scikit-image, which is not installed: {INSTALL_HINT}"
     return None
@@ -76,7 +76,6 @@ def draw_flow(box: FlowBox, path: str | Path, title: str = "") -> Path:
     import matplotlib.pyplot as plt
     from matplotlib import cm, colors
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
-    from scipy.ndimage import map_coordinates
     from skimage.measure import marching_cubes
 
     level, ref = q_level(box)

@@ -13,7 +13,8 @@ import math
 import os
 from pathlib import Path
 
-from .config import ConfigError
+from .durable import write_atomic
+from .exits import ConfigError
 
 FIXED = ("id", "phase", "iteration")
 TAIL = ("wall_s", "started", "finished", "error", "info")
@@ -101,8 +102,6 @@ class History:
 
     def rewrite(self, rows: list[dict]) -> None:
         """Replace the whole file by the header and ``rows``, atomically."""
-        from .durable import write_atomic
-
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
         w.writerow(self.cols)

@@ -20,10 +20,10 @@ import numpy as np
 from .acquisition import Acquisition, portfolio
 from .config import Config
 from .doe import optimal_lhs
-from .gp import GaussianProcess, GPSettings, Hyper
+from .gp import GaussianProcess, Hyper
 from .hedge import Hedge
 from .objectives.base import Evaluation
-from .optim import MaximiserSettings, maximise_all, maximise_mean
+from .optim import maximise_all, maximise_mean
 
 STATE_VERSION = 1
 _FIT, _SOBOL, _DRAW, _MEAN = 1, 2, 3, 4  # purposes of the derived generators
@@ -69,26 +69,29 @@ class _State:
 class Optimizer:
     """Hedged Bayesian optimisation over ``cfg.bounds`` (maximisation)."""
 
-    def __init__(self, cfg: Config, members: tuple[Acquisition, ...] | None = None):
+    def __init__(
+        self,
+        cfg: Config,
+        members: tuple[Acquisition, ...] | None = None,
+        state: dict | None = None,
+    ):
         """``members``: the portfolio (default: the one ``cfg.optimizer.portfolio``
-        names)."""
+        names). ``state``: a saved :meth:`state` to go on from (the initial design is
+        then its own, not computed again)."""
         self.cfg = cfg
         self.bounds = cfg.bounds
         self.dim = len(self.bounds)
         self.members = members or portfolio(cfg.optimizer.portfolio)
         o = cfg.optimizer
-        self.gp_settings = GPSettings(
-            kernel=o.kernel,
-            ard=o.ard,
-            restarts=o.restarts,
-            prior_mean=o.prior_mean,
-            noise=o.noise or None,
-        )
-        self.max_settings = MaximiserSettings(o.raw_samples, o.starts, o.duplicate_tol)
+        self.gp_settings = o.gp_settings()
+        self.max_settings = o.max_settings()
         self.hedge = Hedge(len(self.members), eta=o.eta, memory=o.memory)
+        self._gp_cache: tuple[int, GaussianProcess] | None = None
+        if state is not None:
+            self.load_state(state)
+            return
         design = optimal_lhs(self.bounds, cfg.design.initial, cfg.seed, cfg.design.criterion)
         self.s = _State(initial=design.tolist())
-        self._gp_cache: tuple[int, GaussianProcess] | None = None
 
     # -- generators ----------------------------------------------------------------
     def _rng(self, purpose: int, counter: int) -> np.random.Generator:
@@ -106,9 +109,14 @@ class Optimizer:
         if len(y) == 0:
             raise RuntimeError("no successful evaluation yet: the GP cannot be fitted")
         if self._gp_cache is None or self._gp_cache[0] != len(y):
-            gp = GaussianProcess(self.bounds, self.gp_settings).fit(x, y, self._rng(_FIT, len(y)))
-            self._gp_cache = (len(y), gp)
+            self._gp_cache = (len(y), self.fit_gp(x, y))
         return self._gp_cache[1]
+
+    def fit_gp(self, x: np.ndarray, y: np.ndarray) -> GaussianProcess:
+        """A GP of the optimiser's settings fitted to ``(x, y)`` with its seeded
+        restarts: the GP :meth:`gp` is, when these are its successful observations (so
+        the first n of them give the GP it had after n)."""
+        return GaussianProcess(self.bounds, self.gp_settings).fit(x, y, self._rng(_FIT, len(y)))
 
     def best(self) -> tuple[np.ndarray | None, float | None]:
         x, y = self.data()
@@ -216,7 +224,12 @@ class Optimizer:
 
     def predicted_optimum(self) -> tuple[np.ndarray, float, float]:
         """argmax of the current posterior mean, with its mean and standard deviation."""
-        return maximise_mean(self.gp(), self._rng(_MEAN, self.n_evaluated), self.max_settings)
+        return self.optimum_of(self.gp(), self.n_evaluated)
+
+    def optimum_of(self, gp: GaussianProcess, n: int) -> tuple[np.ndarray, float, float]:
+        """argmax of ``gp``'s posterior mean, as :meth:`predicted_optimum` finds it after
+        ``n`` evaluations, with its mean and standard deviation."""
+        return maximise_mean(gp, self._rng(_MEAN, n), self.max_settings)
 
     # -- persistence ---------------------------------------------------------------
     def state(self) -> dict:

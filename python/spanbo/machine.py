@@ -8,11 +8,17 @@ are the best of ten, so a busy moment lowers them less than it lowers a timing."
 
 from __future__ import annotations
 
+import json
 import os
 import platform
+import subprocess
+import sys
 import time
 
 import numpy as np
+from threadpoolctl import threadpool_limits
+
+from ._solver import machine_probe
 
 
 def cpu_model() -> str:
@@ -30,17 +36,10 @@ def cpu_model() -> str:
 def numpy_dgemm_rate(n: int = 1536, threads: int | None = None) -> float:
     """Flops per second of numpy's ``a @ b`` of order ``n`` on ``threads`` BLAS threads
     (default: the solver's thread count), best of ten."""
-    from ._solver import machine_probe  # noqa: F401  (the extension must load first)
-
     threads = threads or len(os.sched_getaffinity(0))
     a = np.random.default_rng(0).random((n, n))
     b = np.random.default_rng(1).random((n, n))
-    try:
-        from threadpoolctl import threadpool_limits
-
-        limiter = threadpool_limits(limits=threads, user_api="blas")
-    except ImportError:  # pragma: no cover - threadpoolctl is a dependency
-        limiter = None
+    limiter = threadpool_limits(limits=threads, user_api="blas")
     try:
         a @ b
         best = float("inf")
@@ -49,8 +48,7 @@ def numpy_dgemm_rate(n: int = 1536, threads: int | None = None) -> float:
             a @ b
             best = min(best, time.perf_counter() - t)
     finally:
-        if limiter is not None:
-            limiter.restore_original_limits()
+        limiter.restore_original_limits()
     return 2.0 * n**3 / best
 
 
@@ -58,10 +56,6 @@ def limits() -> dict:
     """``cpu``, ``threads``, ``simd``, ``dgemm_flops`` (the larger of ``faer_dgemm_flops``
     and ``numpy_dgemm_flops``) and ``copy_bytes_per_s``, measured now in a child process
     (so that the probes' arrays do not count in the caller's peak memory)."""
-    import json
-    import subprocess
-    import sys
-
     out = subprocess.run(
         [sys.executable, "-m", "spanbo.machine"], capture_output=True, text=True, check=True
     ).stdout
@@ -70,8 +64,6 @@ def limits() -> dict:
 
 def measure() -> dict:
     """What :func:`limits` returns, measured in this process."""
-    from ._solver import machine_probe
-
     p = machine_probe()
     npy = numpy_dgemm_rate(threads=int(p["threads"]))
     return {

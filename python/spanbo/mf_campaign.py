@@ -28,39 +28,35 @@ from __future__ import annotations
 import json
 import sys
 import time
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
+from tqdm import tqdm
 
 from .acquisition import portfolio
-from .campaign import RunDir, _now, _write_atomic, reconcile
-from .config import Config, ConfigError, prior_costs
-from .gp import GPSettings
+from .campaign import Campaign, as_text, evaluation_row, show_line
+from .config import Config, ConfigError, from_dict, prior_costs
+from .executors import InlineExecutor
 from .history import History, as_float, columns
-from .mf_loop import MFProposal, MultiFidelityOptimizer
-from .objectives import Evaluation, Objective
-from .optim import MaximiserSettings
+from .mf_loop import MFProposal, MultiFidelityOptimizer, problem_result, single_fidelity_initial
+from .objectives import MULTI_FIDELITY, Evaluation, Objective, make_objective
+from .provenance import now
+from .result import Result
+from .rundir import RunDir, reconcile, write_text
 
 
 def make_mf_optimizer(cfg: Config) -> MultiFidelityOptimizer:
     """The multi-fidelity optimiser a config describes (at the prior costs)."""
     o, fid = cfg.optimizer, cfg.fidelity
-    gp = GPSettings(
-        kernel=o.kernel,
-        ard=o.ard,
-        restarts=o.restarts,
-        prior_mean=o.prior_mean,
-        noise=o.noise or None,
-    )
     return MultiFidelityOptimizer(
         cfg.bounds,
         prior_costs(cfg.objective, fid),
         fid.budget,
         cfg.seed,
         initial=tuple(fid.initial) or None,
-        gp_settings=gp,
-        max_settings=MaximiserSettings(o.raw_samples, o.starts, o.duplicate_tol),
+        gp_settings=o.gp_settings(),
+        max_settings=o.max_settings(),
         margin_units=o.margin_units,
         eta=o.eta,
         memory=o.memory,
@@ -71,38 +67,7 @@ def make_mf_optimizer(cfg: Config) -> MultiFidelityOptimizer:
 
 def level_objectives(cfg: Config, out: Path | None = None) -> list[Objective]:
     """One objective per level of ``cfg.fidelity.levels``, cheapest first."""
-    from .objectives import AnalyticLevel, Command
-
-    o, levels = cfg.objective, cfg.fidelity.levels
-    if o.kind == "plate":
-        from .objectives.plate import Plate
-
-        run = Path(out).resolve() if out is not None else None
-        return [
-            Plate.from_config(
-                replace(o, resolution=lev),
-                cfg.bounds.tolist(),
-                str(run / "ib-cache") if run else None,
-                str(run / "checkpoints") if run else None,
-            )
-            for lev in levels
-        ]
-    if o.kind == "command":
-        return [
-            Command(
-                o.command,
-                cfg.names,
-                cfg.bounds.tolist(),
-                key=o.key,
-                timeout=o.timeout or None,
-                shell=o.shell,
-                workdir=o.workdir or None,
-                sense=o.sense,
-                fields={"fidelity": lev},
-            )
-            for lev in levels
-        ]
-    return [AnalyticLevel(o.kind, lev) for lev in levels]
+    return [make_objective(cfg, out, lev) for lev in cfg.fidelity.levels]
 
 
 def level_costs(cfg: Config, observations, walls: dict[int, float]) -> tuple[float, ...]:
@@ -129,20 +94,13 @@ def level_costs(cfg: Config, observations, walls: dict[int, float]) -> tuple[flo
     )
 
 
-@dataclass
-class MFResult:
-    """The summary of a multi-fidelity campaign (result.json; ``--json``)."""
+@dataclass(frozen=True, kw_only=True)
+class MFResult(Result):
+    """The summary of a multi-fidelity campaign (result.json; ``--json``): a
+    :class:`~spanbo.result.Result` of the top level, with the cost and, per level, the
+    evaluations, cost, wall time, cost of one evaluation and measured error, and why the
+    campaign stopped."""
 
-    best_x: dict[str, float] | None
-    best_value: float | None
-    evaluations: int
-    failed: int
-    iterations: int
-    predicted_x: dict[str, float] | None
-    predicted_mean: float | None
-    predicted_sd: float | None
-    wall_s: float
-    run_dir: str | None
     cost: float
     budget: float
     evaluations_per_level: dict[str, int]
@@ -154,8 +112,11 @@ class MFResult:
     stop_rule: list[dict]
 
     def to_dict(self) -> dict:
-        d = dict(self.__dict__)
-        d["out"] = d.pop("run_dir")
+        d = super().to_dict()
+        out = d.pop("out")
+        own = {f.name for f in fields(Result)}
+        d.update({f.name: getattr(self, f.name) for f in fields(self) if f.name not in own})
+        d["out"] = out
         return d
 
     def describe(self) -> list[str]:
@@ -208,7 +169,7 @@ class MFCampaign:
 
     def _save(self) -> None:
         if self.out:
-            _write_atomic(self.out.state, json.dumps(self.state()))
+            write_text(self.out.state, json.dumps(self.state()))
 
     def _resume(self, state: dict) -> None:
         if state.get("kind") != "multi-fidelity":
@@ -289,43 +250,19 @@ class MFCampaign:
             "another top-level evaluation does not fit"
         )
 
-    def _row(self, p: MFProposal, ev: Evaluation, started: str) -> dict:
-        row = {
-            "id": p.id,
-            "phase": p.phase,
-            "iteration": p.iteration,
-            **dict(zip(self.cfg.names, p.x, strict=True)),
-            "objective": ev.value,
-            "status": ev.status,
-            "member": "" if p.member is None else self.members[p.member],
-            "fidelity": self.levels[p.level],
-            "wall_s": self.walls[p.id],
-            "started": started,
-            "finished": _now(),
-            "error": ev.error.replace("\n", " | "),
-            "info": json.dumps(ev.info, default=float) if ev.info else "",
-        }
-        for pre, vals in (("p_", p.probabilities), ("G_", p.gains)):
-            if vals is not None:
-                row.update({f"{pre}{m}": float(v) for m, v in zip(self.members, vals, strict=True)})
-        return row
-
     def _finish_one(self, p: MFProposal, ev: Evaluation, bar) -> None:
-        started = self._started.pop(p.id, _now())
+        started = self._started.pop(p.id, now())
         self.walls[p.id] = float(ev.info.pop("wall_s", 0.0))
         self.opt.tell(p.id, ev.value, ev.status)
-        row = self._row(p, ev, started)
+        row = evaluation_row(
+            p, ev, self.cfg.names, self.members, started, self.walls[p.id], self.levels[p.level]
+        )
         if self.history:
             self.history.append(row)
         self._save()
-        self.rows.append({k: "" if v is None else str(v) for k, v in row.items()})
+        self.rows.append(as_text(row))
         self._set_costs()
-        line = self._line(p, ev)
-        if bar is not None:
-            bar.write(line, file=sys.stdout)
-            sys.stdout.flush()
-            bar.update(1)
-        self.echo(line)
+        show_line(self._line(p, ev), bar, self.echo)
 
     def _line(self, p: MFProposal, ev: Evaluation) -> str:
         opt = self.opt
@@ -346,8 +283,6 @@ class MFCampaign:
 
     def run(self, executor=None) -> MFResult:
         """Run to a stop rule (see campaign.Campaign.run)."""
-        from .executors import InlineExecutor
-
         t0 = self._t0 = time.time()
         try:
             try:
@@ -371,8 +306,6 @@ class MFCampaign:
     def _run(self, executor, t0: float) -> MFResult:
         bar = None
         if self.progress:
-            from tqdm import tqdm
-
             bar = tqdm(
                 initial=len(self.opt.s.observations),
                 unit="eval",
@@ -418,7 +351,7 @@ class MFCampaign:
         return self._result(time.time() - t0)
 
     def _submit(self, executor, p: MFProposal):
-        self._started[p.id] = _now()
+        self._started[p.id] = now()
         x = dict(zip(self.cfg.names, p.x, strict=True))
         return executor.submit(self.objectives[p.level], x)
 
@@ -426,11 +359,7 @@ class MFCampaign:
         self._set_costs()
         res = summarise(self.cfg, self.opt, self.walls, wall, self.out, self.stop_reason(self._t0))
         if self.out:
-            _write_atomic(self.out.result, json.dumps(res.to_dict(), indent=1))
-            if self.cfg.plots.enabled:
-                from .plots import plot_run
-
-                plot_run(self.out.path)
+            write_text(self.out.result, json.dumps(res.to_dict(), indent=1))
         return res
 
 
@@ -449,26 +378,55 @@ def summarise(cfg, opt, walls, wall, out, stop_reason) -> MFResult:
     counts = opt.counts()
     errors = opt.level_errors()
     return MFResult(
-        None if bx is None else dict(zip(names, map(float, bx), strict=True)),
-        bv,
-        len(obs),
-        sum(1 for o in obs if o.status != "ok"),
-        opt.s.iteration,
-        px,
-        pm,
-        ps,
-        wall,
-        str(out.path) if out else None,
-        opt.spent,
-        opt.budget,
-        dict(zip(levels, counts, strict=True)),
-        {lev: n * c for lev, n, c in zip(levels, counts, opt.costs, strict=True)},
-        {
+        best_x=None if bx is None else dict(zip(names, map(float, bx), strict=True)),
+        best_value=bv,
+        evaluations=len(obs),
+        failed=sum(1 for o in obs if o.status != "ok"),
+        iterations=opt.s.iteration,
+        predicted_x=px,
+        predicted_mean=pm,
+        predicted_sd=ps,
+        wall_s=wall,
+        run_dir=str(out.path) if out else None,
+        cost=opt.spent,
+        budget=opt.budget,
+        evaluations_per_level=dict(zip(levels, counts, strict=True)),
+        cost_per_level={lev: n * c for lev, n, c in zip(levels, counts, opt.costs, strict=True)},
+        wall_s_per_level={
             lev: float(sum(walls.get(o.id, 0.0) for o in obs if o.level == i))
             for i, lev in enumerate(levels)
         },
-        dict(zip(levels, opt.costs, strict=True)),
-        dict(zip(levels, errors, strict=True)),
-        stop_reason,
-        [dict(e, level=levels[e["level"]]) for e in opt.s.exhausted],
+        costs=dict(zip(levels, opt.costs, strict=True)),
+        level_errors=dict(zip(levels, errors, strict=True)),
+        stop_reason=stop_reason,
+        stop_rule=[dict(e, level=levels[e["level"]]) for e in opt.s.exhausted],
+    )
+
+
+def run_single_fidelity(kind: str, budget: int, seed: int, echo=None) -> dict:
+    """The single-fidelity optimiser (loop.py, unchanged) on the top level of problem
+    ``kind`` with ``budget`` evaluations, the initial design included."""
+    t0 = time.time()
+    problem = MULTI_FIDELITY[kind]()
+    n0 = single_fidelity_initial(int(budget), len(problem.names))
+    cfg = from_dict(
+        {
+            "seed": seed,
+            "objective": {"kind": kind},
+            "design": {"initial": n0},
+            "optimizer": {"iterations": int(budget) - n0},
+        }
+    )
+    res = Campaign(cfg, None, progress=False, echo=echo).run()
+    counts = [0] * (len(problem.levels) - 1) + [res.evaluations]
+    bx = None if res.best_x is None else [res.best_x[n] for n in problem.names]
+    px = None if res.predicted_x is None else [res.predicted_x[n] for n in problem.names]
+    return problem_result(
+        problem,
+        bx,
+        res.best_value,
+        float(res.evaluations),
+        counts,
+        (px, res.predicted_mean, res.predicted_sd),
+        time.time() - t0,
     )

@@ -40,6 +40,7 @@ posterior mean over the box is reported beside it, with its standard deviation.
 
 from __future__ import annotations
 
+import time
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -49,6 +50,7 @@ from .doe import optimal_lhs
 from .gp import GPSettings
 from .hedge import Hedge
 from .mfgp import MultiFidelityGP
+from .objectives import MULTI_FIDELITY
 from .optim import MaximiserSettings, maximise_all, maximise_mean
 
 _FIT, _SOBOL, _DRAW, _MEAN, _FINAL, _STOP = 1, 2, 3, 4, 5, 6  # purposes of derived generators
@@ -498,7 +500,7 @@ def single_fidelity_initial(budget: int, dim: int) -> int:
     return int(min(max(budget - 1, 2), max(dim + 1, min(20, budget // 3))))
 
 
-def _result(problem, x, value, cost, counts, predicted, wall) -> dict:
+def problem_result(problem, x, value, cost, counts, predicted, wall) -> dict:
     names = problem.names
     px, pm, ps = predicted
     return {
@@ -519,10 +521,6 @@ def _result(problem, x, value, cost, counts, predicted, wall) -> dict:
 def run_multi_fidelity(kind: str, budget: float, seed: int, echo=None) -> dict:
     """A multi-fidelity run of problem ``kind`` (objectives.MULTI_FIDELITY) with
     ``budget`` in top-level evaluations, one evaluation at a time."""
-    import time
-
-    from .objectives import MULTI_FIDELITY
-
     t0 = time.time()
     problem = MULTI_FIDELITY[kind]()
     opt = MultiFidelityOptimizer(problem.default_bounds, problem.costs, budget, seed)
@@ -541,41 +539,6 @@ def run_multi_fidelity(kind: str, budget: float, seed: int, echo=None) -> dict:
                 f"{pt}  f={ev.value:+.6g}  best={best}  {who}"
             )
     bx, bv = opt.recommend()
-    return _result(
+    return problem_result(
         problem, bx, bv, opt.spent, opt.counts(), opt.predicted_optimum(), time.time() - t0
-    )
-
-
-def run_single_fidelity(kind: str, budget: int, seed: int, echo=None) -> dict:
-    """The single-fidelity optimiser (loop.py, unchanged) on the top level of problem
-    ``kind`` with ``budget`` evaluations, the initial design included."""
-    import time
-
-    from .campaign import Campaign
-    from .config import from_dict
-    from .objectives import MULTI_FIDELITY
-
-    t0 = time.time()
-    problem = MULTI_FIDELITY[kind]()
-    n0 = single_fidelity_initial(int(budget), len(problem.names))
-    cfg = from_dict(
-        {
-            "seed": seed,
-            "objective": {"kind": kind},
-            "design": {"initial": n0},
-            "optimizer": {"iterations": int(budget) - n0},
-        }
-    )
-    res = Campaign(cfg, None, progress=False, echo=echo).run()
-    counts = [0] * (len(problem.levels) - 1) + [res.evaluations]
-    bx = None if res.best_x is None else [res.best_x[n] for n in problem.names]
-    px = None if res.predicted_x is None else [res.predicted_x[n] for n in problem.names]
-    return _result(
-        problem,
-        bx,
-        res.best_value,
-        float(res.evaluations),
-        counts,
-        (px, res.predicted_mean, res.predicted_sd),
-        time.time() - t0,
     )

@@ -16,11 +16,11 @@ from pathlib import Path
 import numpy as np
 
 from .mf_report import optimizer_of
-from .plots import DPI, _axes_order, plt
+from .plots import DPI, axes_order, pyplot
 
 
 def _grid(cfg, g: int):
-    ia, ib = _axes_order(cfg)
+    ia, ib = axes_order(cfg)
     b = cfg.bounds
     aa, bb = np.meshgrid(np.linspace(*b[ia], g), np.linspace(*b[ib], g))
     pts = np.empty((g * g, 2))
@@ -34,6 +34,7 @@ def _points(opt, level: int) -> np.ndarray:
 
 
 def levels_figure(cfg, opt, mf, out: Path) -> Path | None:
+    plt = pyplot()
     levels = cfg.fidelity.levels
     n = len(levels)
     if opt.dim == 1:
@@ -69,6 +70,7 @@ def levels_figure(cfg, opt, mf, out: Path) -> Path | None:
 
 
 def top_level_figure(cfg, opt, mf, out: Path) -> Path | None:
+    plt = pyplot()
     if opt.dim != 2:
         return None
     levels = cfg.fidelity.levels
@@ -97,6 +99,7 @@ def top_level_figure(cfg, opt, mf, out: Path) -> Path | None:
 
 
 def cost_figure(cfg, opt, walls, rows, out: Path) -> Path:
+    plt = pyplot()
     levels = cfg.fidelity.levels
     counts = opt.counts()
     cost = [n * c for n, c in zip(counts, opt.costs, strict=True)]

@@ -9,7 +9,8 @@ import json
 from pathlib import Path
 
 from .config import Config
-from .mf_campaign import level_costs, level_objectives, make_mf_optimizer, summarise
+from .mf_campaign import level_costs, make_mf_optimizer, summarise
+from .rundir import checkpoint_note, checkpoints
 
 
 def optimizer_of(cfg: Config, state: dict):
@@ -31,18 +32,6 @@ def _stopped(path: Path, n_rows: int, pending: list) -> str:
     if not pending and res.get("evaluations") == n_rows and res.get("stop_reason"):
         return res["stop_reason"]
     return f"not stopped: running or interrupted ({len(pending)} in flight)"
-
-
-def _progress(cfg, path, pending) -> list[dict | None]:
-    if cfg.objective.kind != "plate" or not pending:
-        return [None] * len(pending)
-    objs = level_objectives(cfg, path)
-    out = []
-    for p in pending:
-        obj = objs[p["level"]]
-        cp = obj.checkpoint(obj.spec(dict(zip(cfg.names, p["x"], strict=True))))
-        out.append(cp.progress() if cp is not None else None)
-    return out
 
 
 def report_mf_run(path: Path, cfg: Config, rows: list[dict], state: dict) -> tuple[str, dict]:
@@ -98,16 +87,11 @@ def report_mf_run(path: Path, cfg: Config, rows: list[dict], state: dict) -> tup
         dict(id=p["id"], fidelity=levels[p["level"]], x=dict(zip(names, p["x"], strict=True)))
         for p in pending
     ]
-    for p, prog in zip(pending, _progress(cfg, path, pending), strict=True):
+    for p, prog in zip(pending, checkpoints(cfg, path, pending), strict=True):
         px = ", ".join(f"{n} = {v:.4g}" for n, v in zip(names, p["x"], strict=True))
         line = f"in flight: evaluation {p['id']} ({p['phase']}) at {levels[p['level']]}, {px}"
         if prog is not None:
-            line += (
-                f": step {prog['step']}"
-                + (f" of {prog['total_steps']}" if "total_steps" in prog else "")
-                + f" (t = {prog['time']:.2f}) at its last checkpoint, "
-                f"{prog['age_s'] / 60:.0f} min ago"
-            )
+            line += checkpoint_note(prog)
         lines.append(line)
     lines.append("")
     width = max(8, *(len(lev) for lev in levels))

@@ -1,24 +1,32 @@
 """Figures of a run, drawn from its directory alone (config + history), so that
-`spanbo plot DIR` redraws them at any time. PNG files in DIR/figures."""
+`spanbo plot DIR` redraws them at any time. PNG files in DIR/figures. The surrogates
+drawn are the optimiser's own (loop.Optimizer.fit_gp). matplotlib is imported on
+first use (:func:`pyplot`): a run that draws nothing never loads it."""
 
 from __future__ import annotations
 
+import json
+import shlex
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib import patheffects  # noqa: E402
-
-from .campaign import load_run  # noqa: E402
-from .report import fit_history_gp  # noqa: E402
+from .objectives import ANALYTIC, Plate
 
 DPI = 130
 
 
-def _axes_order(cfg) -> tuple[int, int]:
+def pyplot():
+    """matplotlib.pyplot, on the Agg backend (files, no display)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def axes_order(cfg) -> tuple[int, int]:
     """Which variables go on the horizontal and vertical axes: the study draws the
     plate's design space as (k, A)."""
     if cfg.objective.kind == "plate":
@@ -31,12 +39,8 @@ def objective_label(cfg) -> str:
     program's name for a command, "objective" for the analytic problems."""
     o = cfg.objective
     if o.kind == "plate":
-        from .objectives.plate import Plate
-
         return Plate.label
     if o.kind == "command":
-        import shlex
-
         try:
             words = shlex.split(o.command)
         except ValueError:
@@ -52,8 +56,6 @@ def reference(cfg) -> dict | None:
     o = cfg.objective
     if o.kind != "plate" or set(cfg.names) != {"A", "k"}:
         return None
-    from .objectives.plate import Plate
-
     ref = Plate.reference
     return ref if (o.aoa, o.re) == (ref["aoa"], ref["re"]) else None
 
@@ -68,6 +70,8 @@ def _label_points(ax, pts, labels, min_sep: float = 0.045, **kw) -> int:
     ``min_sep`` (a fraction of the axes) to one already labelled, so that a cluster
     (the iterations refining the optimum) shows one label, not a smear. Labels go in
     the given order; returns how many were left out."""
+    from matplotlib import patheffects
+
     xl, yl = ax.get_xlim(), ax.get_ylim()
     span = np.array([xl[1] - xl[0], yl[1] - yl[0]], dtype=float)
     span[span == 0] = 1.0
@@ -101,8 +105,9 @@ def _rows_arrays(cfg, rows):
 
 
 def initial_design(cfg, rows, out: Path) -> Path:
+    plt = pyplot()
     x, val, phase, _ = _rows_arrays(cfg, rows)
-    ia, ib = _axes_order(cfg) if len(cfg.names) >= 2 else (0, 0)
+    ia, ib = axes_order(cfg) if len(cfg.names) >= 2 else (0, 0)
     fig, ax = plt.subplots(figsize=(5, 4.5))
     init = phase == "initial"
     sc = ax.scatter(
@@ -125,6 +130,7 @@ def initial_design(cfg, rows, out: Path) -> Path:
 
 
 def history(cfg, rows, out: Path) -> Path:
+    plt = pyplot()
     _, val, phase, _ = _rows_arrays(cfg, rows)
     n = np.arange(len(rows))  # the ids, when results were told in proposal order
     by_id = [int(r["id"]) for r in rows] == n.tolist()
@@ -143,8 +149,6 @@ def history(cfg, rows, out: Path) -> Path:
     for x, label, ha in ((n0 - 0.3, "hedged BO", "left"), (n0 - 0.7, "initial design", "right")):
         ax.text(x, 1.01, label, transform=ax.get_xaxis_transform(), color="C0", ha=ha, va="bottom")
     if cfg.objective.kind in ("cosine", "branin", "hartmann3", "hartmann6"):
-        from .objectives import ANALYTIC
-
         ax.axhline(
             ANALYTIC[cfg.objective.kind].optimum, color="k", lw=0.8, ls=":", label="global maximum"
         )
@@ -181,7 +185,7 @@ def _snapshot_sizes(cfg, rows) -> list[tuple[int, int, int]]:
 
 def _grid(cfg):
     """The plotting grid over the box in the figure's axis order: (aa, bb, points)."""
-    ia, ib = _axes_order(cfg)
+    ia, ib = axes_order(cfg)
     b, g = cfg.bounds, cfg.plots.resolution
     aa, bb = np.meshgrid(np.linspace(*b[ia], g), np.linspace(*b[ib], g))
     pts = np.empty((g * g, 2))
@@ -189,30 +193,18 @@ def _grid(cfg):
     return aa, bb, pts
 
 
-def _argmax(cfg, gp, n: int) -> np.ndarray:
-    """The argmax of the GP mean, found as `spanbo report` finds the surrogate optimum."""
-    from .optim import MaximiserSettings, maximise_mean
-
-    o = cfg.optimizer
-    x, _, _ = maximise_mean(
-        gp,
-        np.random.default_rng([cfg.seed, 4, n]),
-        MaximiserSettings(o.raw_samples, o.starts, o.duplicate_tol),
-    )
-    return np.asarray(x, dtype=float)
-
-
-def surrogate_maps(cfg, rows, out: Path) -> list[Path]:
+def surrogate_maps(cfg, rows, out: Path, opt) -> list[Path]:
     """Posterior mean and standard deviation over the box (2-D problems) after the
     initial design and after the configured iterations: the points evaluated so far
     (hedged ones numbered by iteration, a cluster labelled once), the surrogate's
     argmax, the next proposal, and the study's optimum where the run is the study's."""
+    plt = pyplot()
     if len(cfg.names) != 2:
         return []
     x, val, phase, it = _rows_arrays(cfg, rows)
     ok = np.isfinite(val)
     xo, yo = x[ok], val[ok]
-    ia, ib = _axes_order(cfg)
+    ia, ib = axes_order(cfg)
     b = cfg.bounds
     g = cfg.plots.resolution
     aa, bb, pts = _grid(cfg)
@@ -222,9 +214,9 @@ def surrogate_maps(cfg, rows, out: Path) -> list[Path]:
     for s, upto, nobs in _snapshot_sizes(cfg, rows):
         if nobs < 2:
             continue
-        gp = fit_history_gp(cfg, xo, yo, nobs)
+        gp = opt.fit_gp(xo[:nobs], yo[:nobs])  # the optimiser's GP after nobs values
         mu, sd = gp.predict(pts)
-        best = _argmax(cfg, gp, upto)
+        best = np.asarray(opt.optimum_of(gp, upto)[0], dtype=float)  # as report finds it
         nxt = np.flatnonzero((phase == "bo") & (it == s + 1))
         fig, axs = plt.subplots(1, 2, figsize=(11, 4.6))
         panels = ((axs[0], mu, "mean"), (axs[1], sd, "standard deviation"))
@@ -313,16 +305,13 @@ def surrogate_maps(cfg, rows, out: Path) -> list[Path]:
     return paths
 
 
-def info_maps(cfg, rows, out: Path) -> Path | None:
+def info_maps(cfg, rows, out: Path, opt) -> Path | None:
     """The plate's C_L, C_D and power term over the design space: GP fits (the
     optimiser's settings) of the values in the history's ``info`` column, the
     evaluated points marked."""
+    plt = pyplot()
     if cfg.objective.kind != "plate" or len(cfg.names) != 2:
         return None
-    import json
-
-    from .objectives.plate import Plate
-
     x, val, _, _ = _rows_arrays(cfg, rows)
     infos = []
     for r in rows:
@@ -333,7 +322,7 @@ def info_maps(cfg, rows, out: Path) -> Path | None:
     keys = [(k, name) for k, name in Plate.info_maps if any(k in d for d in infos)]
     if not keys:
         return None
-    ia, ib = _axes_order(cfg)
+    ia, ib = axes_order(cfg)
     b, g = cfg.bounds, cfg.plots.resolution
     aa, bb, pts = _grid(cfg)
     fig, axs = plt.subplots(1, len(keys), figsize=(5 * len(keys), 4.3), squeeze=False)
@@ -342,7 +331,7 @@ def info_maps(cfg, rows, out: Path) -> Path | None:
         xs = x[have]
         ys = np.array([float(d[k]) for d, h in zip(infos, have, strict=True) if h])
         if len(ys) >= 2:
-            mu, _ = fit_history_gp(cfg, xs, ys).predict(pts)
+            mu, _ = opt.fit_gp(xs, ys).predict(pts)
             cs = ax.contourf(aa, bb, mu.reshape(g, g), 30, cmap="viridis")
             fig.colorbar(cs, ax=ax, label=f"{name} (GP of {len(ys)} evaluations)")
         ax.plot(xs[:, ia], xs[:, ib], "o", mfc="none", mec="w", ms=4)
@@ -359,9 +348,10 @@ def info_maps(cfg, rows, out: Path) -> Path | None:
     return path
 
 
-def contrast_grids(cfg, rows, out: Path) -> Path | None:
+def contrast_grids(cfg, rows, out: Path, opt) -> Path | None:
     """The final surrogate sampled on uniform n x n grids (the cost of a grid search of
     that resolution), beside the points the optimiser actually evaluated."""
+    plt = pyplot()
     sizes = cfg.plots.contrast_grids
     if len(cfg.names) != 2 or not sizes:
         return None
@@ -369,8 +359,8 @@ def contrast_grids(cfg, rows, out: Path) -> Path | None:
     ok = np.isfinite(val)
     if ok.sum() < 2:
         return None
-    gp = fit_history_gp(cfg, x[ok], val[ok])
-    ia, ib = _axes_order(cfg)
+    gp = opt.fit_gp(x[ok], val[ok])
+    ia, ib = axes_order(cfg)
     b = cfg.bounds
     fig, axs = plt.subplots(1, len(sizes), figsize=(5 * len(sizes), 4.3), squeeze=False)
     vmin, vmax = np.nanmin(val), np.nanmax(val)
@@ -401,6 +391,7 @@ def contrast_grids(cfg, rows, out: Path) -> Path | None:
 
 
 def member_probabilities(cfg, rows, out: Path) -> Path | None:
+    plt = pyplot()
     bo = [r for r in rows if r["phase"] == "bo"]
     if not bo:
         return None
@@ -426,29 +417,6 @@ def member_probabilities(cfg, rows, out: Path) -> Path | None:
     return path
 
 
-def plot_run(path: Path) -> list[Path]:
-    """Draw every figure of the run in ``path``; returns the files written."""
-    cfg, rows, state = load_run(path)
-    out = Path(path) / "figures"
-    out.mkdir(exist_ok=True)
-    if not rows:
-        return []
-    if cfg.fidelity.on:
-        from .mf_plots import plot_mf_run
-
-        return plot_mf_run(cfg, rows, state, out)
-    paths = [initial_design(cfg, rows, out), history(cfg, rows, out)]
-    paths += surrogate_maps(cfg, rows, out)
-    for extra in (
-        contrast_grids(cfg, rows, out),
-        info_maps(cfg, rows, out),
-        member_probabilities(cfg, rows, out),
-    ):
-        if extra:
-            paths.append(extra)
-    return paths
-
-
 def is_evaluation_dir(path: Path) -> bool:
     """A `spanbo evaluate --out` directory (forces.csv and run.json, no history)."""
     path = Path(path)
@@ -458,8 +426,7 @@ def is_evaluation_dir(path: Path) -> bool:
 def force_histories(dirs: list[Path], out: Path) -> Path:
     """C_D, C_L and C_S against t of one or several `spanbo evaluate` runs, the
     averaging window of each shaded, the legend giving the case and its PF."""
-    import json
-
+    plt = pyplot()
     fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.5), sharex=True)
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
     for i, d in enumerate(dirs):

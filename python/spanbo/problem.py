@@ -15,8 +15,10 @@ import math
 import numbers
 from collections.abc import Mapping, Sequence
 
-from .config import Config, ConfigError, from_dict
+from .config import MF_KINDS, Config, ConfigError, from_dict
+from .executors import preflight
 from .objectives.base import Objective
+from .objectives.function import Function, describe
 
 # configuration keys -> the arguments that set them
 ARGUMENTS = {
@@ -29,8 +31,6 @@ ARGUMENTS = {
 
 
 def _registered() -> tuple[str, ...]:
-    from .config import MF_KINDS
-
     return ("cosine", "branin", "hartmann3", "hartmann6", "plate", "command", *MF_KINDS)
 
 
@@ -116,8 +116,6 @@ def configure(
     instead of maximise (a callable or a command). ``config``: any further settings,
     as the sections of a TOML file, e.g. ``{"optimizer": {"kernel": "matern52"},
     "plots": {"enabled": False}}``."""
-    from .objectives.function import Function, describe
-
     if config is None:
         raw: dict = {}
     elif isinstance(config, Mapping):
@@ -196,8 +194,6 @@ def configure(
         raise _translate(e, as_list, names) from None
     ex = cfg.executor
     if ex.kind == "dask":
-        from .executors import preflight
-
         try:
             preflight(cfg)  # dask installed, its scheduler reachable
         except ConfigError as e:

@@ -21,6 +21,9 @@ import threading
 import time
 from pathlib import Path
 
+from tqdm import tqdm
+
+from . import defaults
 from .defaults import PROGRESS_STALE_S, PROGRESS_WRITE_S
 
 DIR_NAME = "progress"
@@ -95,8 +98,6 @@ def meter(label: str, rec: dict | None, since: float, now: float | None = None, 
     (at the rate its worker measured), or how long it has run. ``since``: when the
     driver handed it out (used without a record). ``fmt``: tqdm.format_meter options
     (``ncols``, ``ascii``)."""
-    from tqdm import tqdm
-
     now = time.time() if now is None else now
     started = float(rec.get("started", since)) if rec else since
     elapsed = max(0.0, now - started)
@@ -135,8 +136,6 @@ class Board:
         log_s: float | None = None,
         poll_s: float | None = None,
     ):
-        from . import defaults
-
         self.directory = Path(directory) if directory is not None else None
         self.file = file or sys.stderr
         self.tty = self.file.isatty() if tty is None else tty
@@ -193,8 +192,6 @@ class Board:
     def refresh(self) -> None:
         with self._lock:
             if self.tty:
-                from tqdm import tqdm
-
                 for eid, line in self.lines(ncols=_columns(self.file)):
                     bar = self._bars.get(eid)
                     if bar is None:

@@ -9,44 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .campaign import load_run, summary_array
-from .gp import GaussianProcess, GPSettings
-from .optim import MaximiserSettings, maximise_mean
+from .loop import Optimizer
+from .mf_report import report_mf_run
 from .progress import DIR_NAME as PROGRESS_DIR
 from .progress import meter, path_of
 from .progress import read as read_progress
-
-
-def fit_history_gp(cfg, x, y, n_obs: int | None = None) -> GaussianProcess:
-    """The GP the optimiser fitted to its first ``n_obs`` successful observations
-    (same settings and the same seeded restarts)."""
-    o = cfg.optimizer
-    gs = GPSettings(
-        kernel=o.kernel,
-        ard=o.ard,
-        restarts=o.restarts,
-        prior_mean=o.prior_mean,
-        noise=o.noise or None,
-    )
-    n = len(y) if n_obs is None else n_obs
-    return GaussianProcess(cfg.bounds, gs).fit(
-        x[:n], y[:n], np.random.default_rng([cfg.seed, 1, n])
-    )
-
-
-def _progress_of(cfg, path: Path, pending: list[dict]) -> list[dict | None]:
-    """The saved progress of in-flight plate evaluations (None where there is none)."""
-    if cfg.objective.kind != "plate" or not pending:
-        return [None] * len(pending)
-    from .campaign import make_objective
-
-    obj = make_objective(cfg, path)
-    out = []
-    for p in pending:
-        x = dict(zip(cfg.names, p["x"], strict=True))
-        cp = obj.checkpoint(obj.spec(x))
-        out.append(cp.progress() if cp is not None else None)
-    return out
+from .rundir import checkpoint_note, checkpoints, load_run, summary_array
 
 
 def _hours(seconds: float) -> str:
@@ -57,8 +25,6 @@ def _hours(seconds: float) -> str:
 def report_run(path: Path) -> tuple[str, dict]:
     cfg, rows, _state = load_run(path)
     if cfg.fidelity.on:
-        from .mf_report import report_mf_run
-
         return report_mf_run(path, cfg, rows, _state)
     names = cfg.names
     x, y, ids = summary_array(rows, names)
@@ -76,13 +42,10 @@ def report_run(path: Path) -> tuple[str, dict]:
     if len(y) < 2:
         lines.append("surrogate optimum: after two successful evaluations")
     else:
-        gp = fit_history_gp(cfg, x, y)
-        o = cfg.optimizer
-        px, pm, ps = maximise_mean(
-            gp,
-            np.random.default_rng([cfg.seed, 4, len(rows)]),
-            MaximiserSettings(o.raw_samples, o.starts, o.duplicate_tol),
-        )
+        # the optimiser's own GP of what it has been told, and its optimum (as the
+        # campaign's result gives it)
+        opt = Optimizer(cfg, state=_state)
+        px, pm, ps = opt.optimum_of(opt.fit_gp(x, y), len(rows))
         summary.update(
             predicted_x=dict(zip(names, map(float, px), strict=True)),
             predicted_mean=pm,
@@ -109,7 +72,7 @@ def report_run(path: Path) -> tuple[str, dict]:
     summary["in_flight"] = [
         dict(id=p["id"], x=dict(zip(names, p["x"], strict=True))) for p in pending
     ]
-    progress = _progress_of(cfg, path, pending)
+    progress = checkpoints(cfg, path, pending)
     now = time.time()
     first = min((int(p["id"]) for p in pending), default=None)
     for p, prog, item in zip(pending, progress, summary["in_flight"], strict=True):
@@ -131,12 +94,7 @@ def report_run(path: Path) -> tuple[str, dict]:
             lines.append(f"{line}\n  " + meter(f"#{p['id']}", live, since, now, ncols=100))
             continue
         if prog is not None:
-            line += (
-                f": step {prog['step']}"
-                + (f" of {prog['total_steps']}" if "total_steps" in prog else "")
-                + f" (t = {prog['time']:.2f}) at its last checkpoint, "
-                f"{prog['age_s'] / 60:.0f} min ago"
-            )
+            line += checkpoint_note(prog)
         lines.append(line)
     lines.append("")
     head = (

@@ -13,19 +13,21 @@ same case continues from there.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
-import signal
+import resource
+import threading
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from . import _solver
 from ._solver import FactorBuffer, PlateSimulation
 from .defaults import RESOLUTION, plate_default
 from .durable import write_atomic
+from .provenance import versions
 
 CHECKPOINT_NAME = "checkpoint.npz"
 
@@ -163,27 +165,6 @@ class FactorCache:
             fh.write(data.chunk(a, a + self.CHUNK).data)
 
 
-def exit_on_sigterm(signum, frame):
-    """A SIGTERM handler: SystemExit(143) in the main thread, so ``finally`` blocks and
-    state-saving handlers run before the process goes."""
-    raise SystemExit(143)
-
-
-@contextlib.contextmanager
-def sigterm_as_exit():
-    """SIGTERM (a batch scheduler's time limit, ``kill``) raises SystemExit in the main
-    thread, so a long run saves its state before it goes."""
-    try:
-        old = signal.signal(signal.SIGTERM, exit_on_sigterm)
-    except ValueError:  # not the main thread
-        yield
-        return
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, old)
-
-
 def call_stoppable(fn, *args, **kwargs):
     """``fn(*args, **kwargs)`` (a long solver call: the force-system build, a chunk of
     steps) such that SIGTERM and Ctrl-C are answered within a step. Python runs signal
@@ -194,10 +175,6 @@ def call_stoppable(fn, *args, **kwargs):
     batches, between steps), waits for the call to return and is raised again; the
     simulation is then in a state to checkpoint. Outside the main thread (a Dask
     worker) no signal arrives, and ``fn`` runs directly."""
-    import threading
-
-    from . import _solver
-
     if threading.current_thread() is not threading.main_thread():
         return fn(*args, **kwargs)
     box: dict = {}
@@ -446,8 +423,6 @@ def write_outputs(out: Path, spec: PlateSpec, res: PlateResult, extra: dict | No
         comments="",
         fmt="%.10g",
     )
-    from .campaign import versions
-
     meta = {
         "case": asdict(spec),
         "result": res.scalars(),
@@ -460,6 +435,4 @@ def write_outputs(out: Path, spec: PlateSpec, res: PlateResult, extra: dict | No
 
 
 def peak_rss_mb() -> float:
-    import resource
-
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0

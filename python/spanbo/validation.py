@@ -16,6 +16,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .solver import PlateSpec, run_plate, write_outputs
+
 PUBLISHED_IB = {30.0: {"cl": 0.706, "cd": 0.739}}
 ANGLES = (25.0, 30.0)  # the angles of attack validated by default
 
@@ -35,8 +37,6 @@ def tow_tank_at(quantity: str, aoa: float) -> float:
 def run_re100(
     resolution: str, aoas: list[float] | None = None, t_end: float = 20.0, out=None, echo=print
 ) -> list[dict]:
-    from .solver import PlateSpec, run_plate, write_outputs
-
     rows = []
     for aoa in aoas or ANGLES:
         spec = PlateSpec(

@@ -11,20 +11,20 @@ maximum of the cosine mixture; the global maximum is 0.2 at the origin).
 from __future__ import annotations
 
 import argparse
-import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 
-for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_v, "1")
+from spanbo.threads import limit_threads
+
+limit_threads(1, keep=True)  # one thread per process unless told otherwise, before numpy
 
 import numpy as np  # noqa: E402
 
+from spanbo.campaign import Campaign  # noqa: E402
+from spanbo.config import from_dict  # noqa: E402
+
 
 def one(seed: int, initial: int, iterations: int, margin: str) -> dict:
-    from spanbo.campaign import Campaign
-    from spanbo.config import from_dict
-
     cfg = from_dict(
         {
             "seed": seed,

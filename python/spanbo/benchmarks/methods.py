@@ -32,14 +32,14 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..config import Config, DesignConfig, OptimizerConfig
+from ..loop import Optimizer
+from ..objectives import Evaluation
+
 Evaluate = Callable[[np.ndarray], float]
 
 
 def run_spanbo(bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate) -> dict:
-    from ..config import Config, DesignConfig, OptimizerConfig
-    from ..loop import Optimizer
-    from ..objectives import Evaluation
-
     cfg = Config(
         seed=seed,
         variables=tuple((f"x{i + 1}", float(lo), float(hi)) for i, (lo, hi) in enumerate(bounds)),

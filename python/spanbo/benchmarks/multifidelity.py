@@ -18,21 +18,22 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
-for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_v, "1")
+from spanbo.threads import limit_threads
+
+limit_threads(1, keep=True)  # one thread per process unless told otherwise, before numpy
 
 import numpy as np  # noqa: E402
+
+from spanbo.mf_campaign import run_single_fidelity  # noqa: E402
+from spanbo.mf_loop import run_multi_fidelity  # noqa: E402
 
 SF_FACTOR = 3
 
 
 def one(kind: str, budget: int, mode: str, seed: int) -> dict:
-    from spanbo.mf_loop import run_multi_fidelity, run_single_fidelity
-
     if mode == "mf":
         r = run_multi_fidelity(kind, float(budget), seed)
     else:

@@ -13,10 +13,15 @@ import argparse
 import os
 import time
 
-for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_v, "1")
+from spanbo.threads import limit_threads
+
+limit_threads(1, keep=True)  # one thread per process unless told otherwise, before numpy
 
 import numpy as np  # noqa: E402
+
+from spanbo.config import from_dict  # noqa: E402
+from spanbo.loop import Optimizer  # noqa: E402
+from spanbo.objectives import Cosine, Hartmann6  # noqa: E402
 
 
 def main() -> None:
@@ -25,10 +30,6 @@ def main() -> None:
     ap.add_argument("--dim", type=int, default=2, choices=[2, 6])
     ap.add_argument("--repeats", type=int, default=5)
     a = ap.parse_args()
-    from spanbo.config import from_dict
-    from spanbo.loop import Optimizer
-    from spanbo.objectives import Cosine, Hartmann6
-
     f = Cosine() if a.dim == 2 else Hartmann6()
     kind = "cosine" if a.dim == 2 else "hartmann6"
     cfg = from_dict(

@@ -29,18 +29,25 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
+import sys
 import time
+import tomllib
 from pathlib import Path
 
-for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_v, "1")
+from spanbo.threads import limit_threads
+
+limit_threads(1, keep=True)  # one thread per process unless told otherwise, before numpy
+
+from spanbo.campaign import Campaign  # noqa: E402
+from spanbo.config import from_dict  # noqa: E402
+from spanbo.durable import write_atomic  # noqa: E402
+from spanbo.executors import make_executor  # noqa: E402
+from spanbo.history import as_float, read_rows  # noqa: E402
+from spanbo.provenance import versions  # noqa: E402
 
 
 def run(raw: dict, workers: int, threads: int, out: Path) -> tuple[float, object]:
-    from spanbo.campaign import Campaign
-    from spanbo.config import from_dict
-    from spanbo.executors import make_executor
-
     raw = {
         **raw,
         "executor": {
@@ -59,8 +66,6 @@ def run(raw: dict, workers: int, threads: int, out: Path) -> tuple[float, object
 
 def _fail(message: str) -> None:
     """Bad input: one line on stderr, exit code 2."""
-    import sys
-
     print(message, file=sys.stderr)
     raise SystemExit(2)
 
@@ -75,8 +80,6 @@ def _record(path: Path) -> dict | None:
 def _evals(run_dir: Path) -> list[dict]:
     """Each evaluation's phase, point (the columns between iteration and objective) and
     wall time."""
-    from spanbo.history import as_float, read_rows
-
     rows = read_rows(run_dir / "history.csv")
     if not rows:
         return []
@@ -94,8 +97,6 @@ def _evals(run_dir: Path) -> list[dict]:
 
 def compare(out: Path, workers: int) -> dict | None:
     """Print the speed-up of OUT's two records and its factors; None if they do not compare."""
-    import statistics
-
     one, many = _record(out / "workers1.json"), _record(out / f"workers{workers}.json")
     if not (one and many):
         return None
@@ -140,11 +141,6 @@ def compare(out: Path, workers: int) -> dict | None:
 
 
 def main() -> None:
-    import tomllib
-
-    from spanbo.campaign import versions
-    from spanbo.durable import write_atomic
-
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("config")
     ap.add_argument("--workers", type=int, default=2)

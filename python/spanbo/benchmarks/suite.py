@@ -34,11 +34,14 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from datetime import UTC, datetime
 from pathlib import Path
 
-for _v in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_v, "1")
+from spanbo.threads import limit_threads
+
+limit_threads(1, keep=True)  # one thread per process unless told otherwise, before numpy
 
 import numpy as np  # noqa: E402
 
+from .. import __version__  # noqa: E402
+from ..doe import optimal_lhs  # noqa: E402
 from .functions import PROBLEMS  # noqa: E402
 from .methods import METHODS, PACKAGES  # noqa: E402
 
@@ -61,8 +64,6 @@ def initial_design(name: str, seed: int, initial: int = INITIAL):
     """The design (n, d) and its observed values (n,) for a function and seed: spanbo's
     optimal Latin hypercube over the function's box, observed with the noise of the
     generator (seed, _NOISE, CRC-32 of the name), which then goes on to the iterations."""
-    from ..doe import optimal_lhs
-
     p = PROBLEMS[name]
     x0 = optimal_lhs(p.bounds, initial, seed, "ese")
     rng = np.random.default_rng([seed, _NOISE, zlib.crc32(name.encode())])
@@ -119,8 +120,6 @@ def _version(method: str) -> str:
     try:
         return md.version(pkg[1] if pkg else "spanbo")
     except md.PackageNotFoundError:
-        from .. import __version__
-
         return __version__ if pkg is None else "?"
 
 

@@ -1,10 +1,15 @@
-"""What every objective is: named design variables, default bounds, and an
-``evaluate`` that returns an :class:`Evaluation` (never raises for a failed run)."""
+"""What every objective is: named design variables, default bounds, and a call that
+returns an :class:`Evaluation`; and the contract every executor keeps,
+:func:`evaluate`, which never raises for a failed run."""
 
 from __future__ import annotations
 
+import time
+import traceback
 from dataclasses import dataclass, field
 from typing import Any
+
+from ..progress import ProgressFile
 
 
 @dataclass
@@ -41,3 +46,23 @@ class Objective:
 
     def set_threads(self, n: int) -> None:
         """Limit the threads one evaluation may use (default: nothing to limit)."""
+
+
+def evaluate(objective: Objective, x: dict[str, float], progress: str | None = None) -> Evaluation:
+    """Run one evaluation; any exception becomes a failed evaluation with its reason.
+    ``progress``: the path of its progress file (progress.py), kept while it runs."""
+    t0 = time.time()
+    pf = ProgressFile(progress) if progress else None
+    try:
+        if pf is not None and objective.reports_progress:
+            ev = objective(x, progress=pf)
+        else:
+            ev = objective(x)
+    except Exception as e:  # noqa: BLE001 - a failed evaluation must not stop the campaign
+        tb = traceback.format_exc(limit=3).strip().splitlines()
+        ev = Evaluation.failed(f"{type(e).__name__}: {e}", traceback=" | ".join(tb[-3:]))
+    finally:
+        if pf is not None:
+            pf.close()
+    ev.info.setdefault("wall_s", time.time() - t0)
+    return ev

@@ -20,6 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from ..threads import limit_threads
 from .base import Evaluation, Objective
 
 _SUPERVISE = str(Path(__file__).with_name("supervise.py"))
@@ -83,12 +84,7 @@ class Command(Objective):
         cmd = self.render(x)
         env = None
         if self.threads:
-            env = dict(
-                os.environ,
-                OMP_NUM_THREADS=str(self.threads),
-                RAYON_NUM_THREADS=str(self.threads),
-                SPANBO_THREADS=str(self.threads),
-            )
+            env = limit_threads(self.threads, dict(os.environ))
         argv = ["/bin/sh", "-c", cmd] if self.shell else shlex.split(cmd)
         if not argv:
             return Evaluation.failed("the command is empty")

@@ -16,6 +16,8 @@ import numbers
 import pickle
 import traceback
 
+import numpy as np
+
 from .base import Evaluation, Objective
 
 KEYWORDS, MAPPING, SEQUENCE = "keywords", "dict", "list"
@@ -135,8 +137,7 @@ class Function(Objective):
         else:
             info = {}
         if isinstance(out, bool) or not isinstance(out, numbers.Real):
-            import numpy as np  # a numpy scalar or 0-d array is a number too
-
+            # a numpy scalar or 0-d array is a number too
             if not (
                 isinstance(out, np.ndarray | np.generic)
                 and np.ndim(out) == 0

@@ -3,7 +3,15 @@ from one run of spanbo's flow solver."""
 
 from __future__ import annotations
 
+import hashlib
+import json
+from dataclasses import asdict
+
+from .. import solver
+from .._solver import SolverError
 from ..defaults import design_cover, plate_bounds
+from ..exits import sigterm_as_exit
+from ..threads import limit_threads
 from .base import Evaluation, Objective
 
 
@@ -68,45 +76,32 @@ class Plate(Objective):
         )
 
     def set_threads(self, n: int) -> None:
-        import os
-
         # read by the solver's thread pool when it starts in this process
-        os.environ["RAYON_NUM_THREADS"] = str(n)
+        limit_threads(n)
 
     def spec(self, x):
-        from ..solver import PlateSpec
-
-        return PlateSpec(A=float(x["A"]), k=float(x["k"]), **self.case)
+        return solver.PlateSpec(A=float(x["A"]), k=float(x["k"]), **self.case)
 
     def checkpoint(self, spec):
         """Where a run of ``spec`` keeps its state while it runs (None: nowhere), so an
         evaluation re-run after a crash continues instead of starting over."""
         if self.checkpoint_dir is None:
             return None
-        import hashlib
-        import json
-        from dataclasses import asdict
-
-        from ..solver import RunCheckpoint
-
         digest = hashlib.sha256(json.dumps(asdict(spec), sort_keys=True).encode()).hexdigest()
         path = f"{self.checkpoint_dir}/{digest[:20]}.npz"
-        return RunCheckpoint(path, self.checkpoint_every_s)
+        return solver.RunCheckpoint(path, self.checkpoint_every_s)
 
     def __call__(self, x, progress=None) -> Evaluation:
         """One run at ``x``; ``progress(done, total, info)`` after every chunk of steps."""
-        from .._solver import SolverError
-        from ..solver import CheckpointError, run_plate, sigterm_as_exit
-
         spec = self.spec(x)
         cp = self.checkpoint(spec)
         try:
             with sigterm_as_exit():
                 try:
-                    res, _ = run_plate(spec, self.cache_dir, progress, checkpoint=cp)
-                except CheckpointError:
+                    res, _ = solver.run_plate(spec, self.cache_dir, progress, checkpoint=cp)
+                except solver.CheckpointError:
                     cp.remove()  # damaged, or of an older solver: start over
-                    res, _ = run_plate(spec, self.cache_dir, progress, checkpoint=cp)
+                    res, _ = solver.run_plate(spec, self.cache_dir, progress, checkpoint=cp)
         except (SolverError, ValueError) as e:
             if cp is not None:
                 cp.remove()

@@ -1,0 +1,38 @@
+"""How a spanbo process ends: bad input (:class:`ConfigError`, exit code 2), Ctrl-C
+(130) and SIGTERM (143), which a long run turns into ``SystemExit(143)`` so that its
+``finally`` blocks and checkpoints run before it goes."""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+
+BAD_INPUT = 2  # one line naming what the user typed, before anything runs
+SOLVER_STOPPED = 1
+INTERRUPTED = 130  # Ctrl-C: 128 + SIGINT
+TERMINATED = 143  # SIGTERM (a batch system's time limit, ``kill``): 128 + SIGTERM
+
+
+class ConfigError(ValueError):
+    """A bad configuration value; ``str()`` is one line naming the key."""
+
+
+def exit_on_sigterm(signum, frame):
+    """A SIGTERM handler: SystemExit(143) in the main thread, so ``finally`` blocks and
+    state-saving handlers run before the process goes."""
+    raise SystemExit(TERMINATED)
+
+
+@contextlib.contextmanager
+def sigterm_as_exit():
+    """SIGTERM (a batch scheduler's time limit, ``kill``) raises SystemExit in the main
+    thread, so a long run saves its state before it goes."""
+    try:
+        old = signal.signal(signal.SIGTERM, exit_on_sigterm)
+    except ValueError:  # not the main thread
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
