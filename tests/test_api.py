@@ -333,6 +333,16 @@ def test_optimizer_refuses_bad_tells_in_one_line():
         Campaign(from_dict({}), bounds={"x": (0, 1)})
 
 
+def test_a_campaign_draws_no_figures_maximize_does(tmp_path):
+    few = {"plots": {"snapshots": [0], "contrast_grids": [], "resolution": 20}}
+    kw = dict(bounds=COSINE_BOX, n_initial=4, n_iter=0, seed=1, config=few)
+    res = Campaign(cosine, tmp_path / "camp", progress=False, **kw).run()
+    assert res.evaluations == 4 and (tmp_path / "camp" / "history.csv").exists()
+    assert not (tmp_path / "camp" / "figures").exists()
+    spanbo.maximize(cosine, run_dir=tmp_path / "max", **kw)
+    assert {p.name for p in (tmp_path / "max" / "figures").iterdir()} >= {"history.png"}
+
+
 def test_import_spanbo_is_light():
     code = (
         "import sys, spanbo; light = set(sys.modules); spanbo.Optimizer; "

@@ -10,7 +10,7 @@ import time
 import numpy as np
 import pytest
 
-from spanbo import executors
+from spanbo import threads
 from spanbo.campaign import Campaign
 from spanbo.config import from_dict
 from spanbo.executors import (
@@ -46,7 +46,7 @@ def _cfg(kind="local", workers=2, initial=8, iterations=4, delay=0.3, retries=1,
 
 @pytest.mark.parametrize("n_cores", [1, 2, 3, 8, 12])
 def test_threads_per_worker_divides_the_cores(monkeypatch, n_cores):
-    monkeypatch.setattr(executors, "cores", lambda: n_cores)
+    monkeypatch.setattr(threads, "cores", lambda: n_cores)
     for workers in range(1, 2 * n_cores + 2):
         t = threads_per_worker(workers)
         assert t == max(1, n_cores // workers), (workers, t)

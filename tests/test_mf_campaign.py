@@ -363,3 +363,29 @@ def test_measured_costs_are_mean_wall_times_and_priors_scaled_until_measured():
     assert level_costs(cfg, obs, walls) == (15.0, 300.0)
     prior = replace(cfg, fidelity=replace(cfg.fidelity, cost="prior"))
     assert level_costs(prior, obs, walls) == (1.0, 12.0)
+
+
+def test_the_multi_fidelity_result_is_a_result_with_its_own_fields():
+    from dataclasses import fields
+
+    from spanbo.mf_campaign import MFResult
+    from spanbo.result import Result
+
+    mf = {
+        "cost": 2.5,
+        "budget": 4.0,
+        "evaluations_per_level": {"low": 3, "high": 1},
+        "cost_per_level": {"low": 1.5, "high": 1.0},
+        "wall_s_per_level": {"low": 0.3, "high": 0.1},
+        "costs": {"low": 0.5, "high": 1.0},
+        "level_errors": {"low": 0.1, "high": None},
+        "stop_reason": "budget",
+        "stop_rule": [],
+    }
+    base = (None, None, 4, 0, 0, None, None, None, 1.5, "/runs/x")
+    res = MFResult(*base, **mf)
+    assert isinstance(res, Result) and {f.name for f in fields(res)} >= set(mf)
+    d = res.to_dict()
+    # the keys of result.json: Result's (the run directory as ``out``, last), then MF's
+    assert list(d) == [*list(Result(*base).to_dict())[:-1], *mf, "out"]
+    assert d["out"] == "/runs/x" and "run_dir" not in d and "history" not in d

@@ -12,7 +12,6 @@ from pathlib import Path
 from .defaults import PICTURE_REGION
 from .flow import flow_box
 from .flowpicture import draw_flow
-from .loop import Optimizer
 from .mf_plots import plot_mf_run
 from .plots import (
     contrast_grids,
@@ -22,7 +21,7 @@ from .plots import (
     member_probabilities,
     surrogate_maps,
 )
-from .rundir import load_run
+from .rundir import load_run, optimizer_of
 from .solver import run_plate
 
 
@@ -35,7 +34,7 @@ def plot_run(path: Path) -> list[Path]:
         return []
     if cfg.fidelity.on:
         return plot_mf_run(cfg, rows, state, out)
-    opt = Optimizer(cfg, state=state)  # its settings and seeded restarts fit the GPs
+    opt = optimizer_of(path, cfg, state)  # its settings and seeded restarts fit the GPs
     paths = [initial_design(cfg, rows, out), history(cfg, rows, out)]
     paths += surrogate_maps(cfg, rows, out, opt)
     for extra in (

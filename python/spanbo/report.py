@@ -9,12 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .loop import Optimizer
 from .mf_report import report_mf_run
 from .progress import DIR_NAME as PROGRESS_DIR
 from .progress import meter, path_of
 from .progress import read as read_progress
-from .rundir import checkpoint_note, checkpoints, load_run, summary_array
+from .rundir import checkpoint_note, checkpoints, load_run, optimizer_of, summary_array
 
 
 def _hours(seconds: float) -> str:
@@ -44,7 +43,7 @@ def report_run(path: Path) -> tuple[str, dict]:
     else:
         # the optimiser's own GP of what it has been told, and its optimum (as the
         # campaign's result gives it)
-        opt = Optimizer(cfg, state=_state)
+        opt = optimizer_of(path, cfg, _state)
         px, pm, ps = opt.optimum_of(opt.fit_gp(x, y), len(rows))
         summary.update(
             predicted_x=dict(zip(names, map(float, px), strict=True)),
