@@ -12,6 +12,7 @@ from pathlib import Path
 from .defaults import PICTURE_REGION
 from .flow import flow_box
 from .flowpicture import draw_flow
+from .loop import Surrogate
 from .mf_plots import plot_mf_run
 from .plots import (
     contrast_grids,
@@ -21,7 +22,7 @@ from .plots import (
     member_probabilities,
     surrogate_maps,
 )
-from .rundir import load_run, optimizer_of
+from .rundir import load_run
 from .solver import run_plate
 
 
@@ -34,7 +35,7 @@ def plot_run(path: Path) -> list[Path]:
         return []
     if cfg.fidelity.on:
         return plot_mf_run(cfg, rows, state, out)
-    opt = optimizer_of(path, cfg, state)  # its settings and seeded restarts fit the GPs
+    opt = Surrogate(cfg)  # the optimiser's settings and seeded restarts fit the GPs
     paths = [initial_design(cfg, rows, out), history(cfg, rows, out)]
     paths += surrogate_maps(cfg, rows, out, opt)
     for extra in (

@@ -66,32 +66,50 @@ class _State:
     done: list[Proposal] = field(default_factory=list)
 
 
+class Surrogate:
+    """The optimiser's surrogate: its GP settings and seeded streams, so that the GP it
+    fits to some values and the optimum it finds of a GP are had without an optimiser
+    (``spanbo report``, the figures)."""
+
+    def __init__(self, cfg: Config):
+        self.seed = cfg.seed
+        self.bounds = cfg.bounds
+        self.gp_settings = cfg.optimizer.gp_settings()
+        self.max_settings = cfg.optimizer.max_settings()
+
+    def rng(self, purpose: int, counter: int) -> np.random.Generator:
+        return np.random.default_rng([self.seed, purpose, counter])
+
+    def fit_gp(self, x: np.ndarray, y: np.ndarray) -> GaussianProcess:
+        """A GP fitted to ``(x, y)`` with the seeded restarts: the GP the optimiser has
+        when these are its successful observations (the first n of them give the GP
+        it had after n)."""
+        return GaussianProcess(self.bounds, self.gp_settings).fit(x, y, self.rng(_FIT, len(y)))
+
+    def optimum_of(self, gp: GaussianProcess, n: int) -> tuple[np.ndarray, float, float]:
+        """argmax of ``gp``'s posterior mean, as the optimiser finds it after ``n``
+        evaluations, with its mean and standard deviation."""
+        return maximise_mean(gp, self.rng(_MEAN, n), self.max_settings)
+
+
 class Optimizer:
     """Hedged Bayesian optimisation over ``cfg.bounds`` (maximisation)."""
 
-    def __init__(
-        self,
-        cfg: Config,
-        members: tuple[Acquisition, ...] | None = None,
-        state: dict | None = None,
-    ):
+    def __init__(self, cfg: Config, members: tuple[Acquisition, ...] | None = None):
         """``members``: the portfolio (default: the one ``cfg.optimizer.portfolio``
-        names). ``state``: a saved :meth:`state` to go on from (the initial design is
-        then its own, not computed again)."""
+        names)."""
         self.cfg = cfg
         self.bounds = cfg.bounds
         self.dim = len(self.bounds)
         self.members = members or portfolio(cfg.optimizer.portfolio)
         o = cfg.optimizer
-        self.gp_settings = o.gp_settings()
-        self.max_settings = o.max_settings()
+        self.surrogate = Surrogate(cfg)
+        self.gp_settings = self.surrogate.gp_settings
+        self.max_settings = self.surrogate.max_settings
         self.hedge = Hedge(len(self.members), eta=o.eta, memory=o.memory)
-        self._gp_cache: tuple[int, GaussianProcess] | None = None
-        if state is not None:
-            self.load_state(state)
-            return
         design = optimal_lhs(self.bounds, cfg.design.initial, cfg.seed, cfg.design.criterion)
         self.s = _State(initial=design.tolist())
+        self._gp_cache: tuple[int, GaussianProcess] | None = None
 
     # -- generators ----------------------------------------------------------------
     def _rng(self, purpose: int, counter: int) -> np.random.Generator:
@@ -109,14 +127,8 @@ class Optimizer:
         if len(y) == 0:
             raise RuntimeError("no successful evaluation yet: the GP cannot be fitted")
         if self._gp_cache is None or self._gp_cache[0] != len(y):
-            self._gp_cache = (len(y), self.fit_gp(x, y))
+            self._gp_cache = (len(y), self.surrogate.fit_gp(x, y))
         return self._gp_cache[1]
-
-    def fit_gp(self, x: np.ndarray, y: np.ndarray) -> GaussianProcess:
-        """A GP of the optimiser's settings fitted to ``(x, y)`` with its seeded
-        restarts: the GP :meth:`gp` is, when these are its successful observations (so
-        the first n of them give the GP it had after n)."""
-        return GaussianProcess(self.bounds, self.gp_settings).fit(x, y, self._rng(_FIT, len(y)))
 
     def best(self) -> tuple[np.ndarray | None, float | None]:
         x, y = self.data()
@@ -224,12 +236,7 @@ class Optimizer:
 
     def predicted_optimum(self) -> tuple[np.ndarray, float, float]:
         """argmax of the current posterior mean, with its mean and standard deviation."""
-        return self.optimum_of(self.gp(), self.n_evaluated)
-
-    def optimum_of(self, gp: GaussianProcess, n: int) -> tuple[np.ndarray, float, float]:
-        """argmax of ``gp``'s posterior mean, as :meth:`predicted_optimum` finds it after
-        ``n`` evaluations, with its mean and standard deviation."""
-        return maximise_mean(gp, self._rng(_MEAN, n), self.max_settings)
+        return self.surrogate.optimum_of(self.gp(), self.n_evaluated)
 
     # -- persistence ---------------------------------------------------------------
     def state(self) -> dict:

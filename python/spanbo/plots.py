@@ -1,6 +1,6 @@
 """Figures of a run, drawn from its directory alone (config + history), so that
 `spanbo plot DIR` redraws them at any time. PNG files in DIR/figures. The surrogates
-drawn are the optimiser's own (loop.Optimizer.fit_gp). matplotlib is imported on
+drawn are the optimiser's own (loop.Surrogate). matplotlib is imported on
 first use (:func:`pyplot`): a run that draws nothing never loads it."""
 
 from __future__ import annotations

@@ -9,11 +9,12 @@ from pathlib import Path
 
 import numpy as np
 
+from .loop import Surrogate
 from .mf_report import report_mf_run
 from .progress import DIR_NAME as PROGRESS_DIR
 from .progress import meter, path_of
 from .progress import read as read_progress
-from .rundir import checkpoint_note, checkpoints, load_run, optimizer_of, summary_array
+from .rundir import checkpoint_note, checkpoints, load_run, summary_array
 
 
 def _hours(seconds: float) -> str:
@@ -43,8 +44,8 @@ def report_run(path: Path) -> tuple[str, dict]:
     else:
         # the optimiser's own GP of what it has been told, and its optimum (as the
         # campaign's result gives it)
-        opt = optimizer_of(path, cfg, _state)
-        px, pm, ps = opt.optimum_of(opt.fit_gp(x, y), len(rows))
+        sur = Surrogate(cfg)
+        px, pm, ps = sur.optimum_of(sur.fit_gp(x, y), len(rows))
         summary.update(
             predicted_x=dict(zip(names, map(float, px), strict=True)),
             predicted_mean=pm,

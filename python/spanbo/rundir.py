@@ -26,7 +26,7 @@ from .acquisition import portfolio
 from .config import Config, ConfigError, from_dict, incompatibilities, to_toml
 from .durable import is_temporary, write_atomic
 from .history import History, HistoryDamaged, as_float, check_rows, columns, read_rows
-from .loop import STATE_VERSION, Optimizer
+from .loop import STATE_VERSION
 from .objectives import make_objective
 from .progress import DIR_NAME as PROGRESS_DIR
 from .progress import clear as clear_progress
@@ -272,17 +272,6 @@ def load_run(path: str | Path) -> tuple[Config, list[dict], dict]:
     fid = cfg.fidelity
     cols = columns(cfg.names, [m.name for m in portfolio(cfg.optimizer.portfolio)], fidelity=fid.on)
     return cfg, reconcile(rd, cols, state, repair=False, levels=fid.levels), state
-
-
-def optimizer_of(path: str | Path, cfg: Config, state: dict) -> Optimizer:
-    """The optimiser of a (single-fidelity) run as its state.json left it, or one
-    ConfigError line naming the file."""
-    try:
-        return Optimizer(cfg, state=state)
-    except (KeyError, TypeError, ValueError, IndexError) as e:
-        raise ConfigError(
-            f"{RunDir(Path(path)).state}: damaged ({type(e).__name__}: {e})"
-        ) from None
 
 
 def checkpoints(cfg: Config, path: Path, pending: list[dict]) -> list[dict | None]:
