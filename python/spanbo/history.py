@@ -13,8 +13,8 @@ import math
 import os
 from pathlib import Path
 
-from .config import ConfigError
 from .durable import append_durable, write_atomic
+from .exits import ConfigError
 
 FIXED = ("id", "phase", "iteration")
 TAIL = ("wall_s", "started", "finished", "error", "info")

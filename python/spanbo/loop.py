@@ -20,10 +20,10 @@ import numpy as np
 from .acquisition import Acquisition, portfolio
 from .config import Config
 from .doe import optimal_lhs
-from .gp import GaussianProcess, GPSettings, Hyper
+from .gp import GaussianProcess, Hyper
 from .hedge import Hedge
 from .objectives.base import Evaluation
-from .optim import MaximiserSettings, maximise_all, maximise_mean
+from .optim import maximise_all, maximise_mean
 
 STATE_VERSION = 1
 _FIT, _SOBOL, _DRAW, _MEAN = 1, 2, 3, 4  # purposes of the derived generators
@@ -66,6 +66,32 @@ class _State:
     done: list[Proposal] = field(default_factory=list)
 
 
+class Surrogate:
+    """The optimiser's surrogate: its GP settings and seeded streams, so that the GP it
+    fits to some values and the optimum it finds of a GP are had without an optimiser
+    (``spanbo report``, the figures)."""
+
+    def __init__(self, cfg: Config):
+        self.seed = cfg.seed
+        self.bounds = cfg.bounds
+        self.gp_settings = cfg.optimizer.gp_settings()
+        self.max_settings = cfg.optimizer.max_settings()
+
+    def rng(self, purpose: int, counter: int) -> np.random.Generator:
+        return np.random.default_rng([self.seed, purpose, counter])
+
+    def fit_gp(self, x: np.ndarray, y: np.ndarray) -> GaussianProcess:
+        """A GP fitted to ``(x, y)`` with the seeded restarts: the GP the optimiser has
+        when these are its successful observations (the first n of them give the GP
+        it had after n)."""
+        return GaussianProcess(self.bounds, self.gp_settings).fit(x, y, self.rng(_FIT, len(y)))
+
+    def optimum_of(self, gp: GaussianProcess, n: int) -> tuple[np.ndarray, float, float]:
+        """argmax of ``gp``'s posterior mean, as the optimiser finds it after ``n``
+        evaluations, with its mean and standard deviation."""
+        return maximise_mean(gp, self.rng(_MEAN, n), self.max_settings)
+
+
 class Optimizer:
     """Hedged Bayesian optimisation over ``cfg.bounds`` (maximisation)."""
 
@@ -77,16 +103,9 @@ class Optimizer:
         self.dim = len(self.bounds)
         self.members = members or portfolio(cfg.optimizer.portfolio)
         o = cfg.optimizer
-        self.gp_settings = GPSettings(
-            kernel=o.kernel,
-            ard=o.ard,
-            restarts=o.restarts,
-            prior_mean=o.prior_mean,
-            noise=o.noise or None,
-            priors=o.priors,
-            warp=o.warp,
-        )
-        self.max_settings = MaximiserSettings(o.raw_samples, o.starts, o.duplicate_tol)
+        self.surrogate = Surrogate(cfg)
+        self.gp_settings = self.surrogate.gp_settings
+        self.max_settings = self.surrogate.max_settings
         self.hedge = Hedge(len(self.members), eta=o.eta, memory=o.memory)
         design = optimal_lhs(self.bounds, cfg.design.initial, cfg.seed, cfg.design.criterion)
         self.s = _State(initial=design.tolist())
@@ -108,8 +127,7 @@ class Optimizer:
         if len(y) == 0:
             raise RuntimeError("no successful evaluation yet: the GP cannot be fitted")
         if self._gp_cache is None or self._gp_cache[0] != len(y):
-            gp = GaussianProcess(self.bounds, self.gp_settings).fit(x, y, self._rng(_FIT, len(y)))
-            self._gp_cache = (len(y), gp)
+            self._gp_cache = (len(y), self.surrogate.fit_gp(x, y))
         return self._gp_cache[1]
 
     def best(self) -> tuple[np.ndarray | None, float | None]:
@@ -226,7 +244,7 @@ class Optimizer:
     def predicted_optimum(self) -> tuple[np.ndarray, float, float]:
         """argmax of the current posterior mean, with its mean and standard deviation
         (in the objective's units)."""
-        return maximise_mean(self.gp(), self._rng(_MEAN, self.n_evaluated), self.max_settings)
+        return self.surrogate.optimum_of(self.gp(), self.n_evaluated)
 
     # -- persistence ---------------------------------------------------------------
     def state(self) -> dict:

@@ -34,6 +34,11 @@ from collections.abc import Callable
 
 import numpy as np
 
+from ..config import Config, DesignConfig, OptimizerConfig
+from ..defaults import PRESETS, method_for
+from ..loop import Optimizer
+from ..objectives import Evaluation
+
 Evaluate = Callable[[np.ndarray], float]
 
 
@@ -41,11 +46,6 @@ def run_spanbo(
     bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate, method: str | None = None
 ) -> dict:
     """``method``: the preset (default: the one a user's objective gets)."""
-    from ..config import Config, DesignConfig, OptimizerConfig
-    from ..defaults import PRESETS, method_for
-    from ..loop import Optimizer
-    from ..objectives import Evaluation
-
     method = method or method_for("python")
     cfg = Config(
         seed=seed,
