@@ -9,7 +9,9 @@ multi-fidelity run at budget C (mf_loop.py) and one single-fidelity run of 3 C
 top-level evaluations (loop.py, the initial design included). Prints the median and
 90th percentile of the top-level regret (the global maximum less the top-level value
 at the recommended point) and whether the median at C is at most the single-fidelity
-median at 3 C. ``--records`` appends one JSON line per run as it finishes;
+median at 3 C. ``--records`` appends one JSON line per run as it finishes, and a run
+already in those files is not run again (the table includes it), so a stopped
+benchmark continues where it was;
 ``--modes`` runs only the multi-fidelity (mf) or single-fidelity (sf) half;
 ``--table-only`` prints the table from such files without running anything.
 """
@@ -18,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 
@@ -39,6 +42,16 @@ def one(kind: str, budget: int, mode: str, seed: int) -> dict:
     else:
         r = run_single_fidelity(kind, SF_FACTOR * budget, seed)
     return {**r, "problem": kind, "budget": budget, "mode": mode, "seed": seed}
+
+
+def read_records(paths) -> list[dict]:
+    """The runs recorded in ``paths`` (JSON lines; a missing file holds none)."""
+    runs = []
+    for path in paths:
+        if os.path.exists(path):
+            with open(path) as f:
+                runs += [json.loads(line) for line in f if line.strip()]
+    return runs
 
 
 def table(runs: list[dict], problems, budgets) -> list[str]:
@@ -80,21 +93,19 @@ def main() -> None:
     ap.add_argument("--table-only", action="store_true")
     a = ap.parse_args()
     if a.table_only:
-        runs = []
-        for path in a.records:
-            with open(path) as f:
-                runs += [json.loads(line) for line in f if line.strip()]
-        print("\n".join(table(runs, a.problems, a.budgets)))
+        print("\n".join(table(read_records(a.records or []), a.problems, a.budgets)))
         return
+    runs = read_records(a.records or [])
+    done = {(r["problem"], r["budget"], r["mode"], r["seed"]) for r in runs}
     tasks = [
         (kind, c, mode, seed)
         for c in a.budgets
         for kind in a.problems
         for seed in range(a.seeds)
         for mode in a.modes
+        if (kind, c, mode, seed) not in done
     ]
     t0 = time.time()
-    runs = []
     with ProcessPoolExecutor(a.workers) as pool:
         futures = [pool.submit(one, *t) for t in tasks]
         for fut in as_completed(futures):
