@@ -168,19 +168,11 @@ class Campaign:
         if self.out is None or self._opened:
             return
         try:
-            state = self.out.prepare(self.cfg)
-            if state is not None:
-                self._resume(state)
-            self.out.write_meta(self.cfg, resumed=state is not None)
-            self._save()
+            self.out.open(self.cfg, self._resume, self._save)
         except ConfigError as e:
-            self.out.lock.release()
             msg = str(e)
             if msg.startswith("--out: ") and self._where != "--out":
                 raise ConfigError(f"{self._where}: {msg[7:]}") from None
-            raise
-        except BaseException:
-            self.out.lock.release()
             raise
         self._opened = True
 

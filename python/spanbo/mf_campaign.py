@@ -194,15 +194,7 @@ class MFCampaign:
         """As campaign.Campaign.open: the lock, the checks, the resume."""
         if self.out is None or self._opened:
             return
-        try:
-            state = self.out.prepare(self.cfg)
-            if state is not None:
-                self._resume(state)
-            self.out.write_meta(self.cfg, resumed=state is not None)
-            self._save()
-        except BaseException:
-            self.out.lock.release()
-            raise
+        self.out.open(self.cfg, self._resume, self._save)
         self._opened = True
 
     # -- the loop ------------------------------------------------------------------

@@ -102,6 +102,20 @@ class RunDir:
             )
         return state
 
+    def open(self, cfg: Config, resume, save) -> None:
+        """Take the directory for a driver: :meth:`prepare`, ``resume(state)`` when it
+        holds a run, the session's record, ``save()``; the lock is released if any of
+        it fails, so a refused driver leaves the directory to the next one."""
+        try:
+            state = self.prepare(cfg)
+            if state is not None:
+                resume(state)
+            self.write_meta(cfg, resumed=state is not None)
+            save()
+        except BaseException:
+            self.lock.release()
+            raise
+
     def write_meta(self, cfg: Config, resumed: bool) -> None:
         meta = {}
         if self.run.exists():
