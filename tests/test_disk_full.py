@@ -1,18 +1,23 @@
 """A disk that fills up mid-run: one line naming the file, nothing written before it
 lost, no temporary file left behind, and the same command, once there is room again,
-resumes to the history an uninterrupted run writes."""
+resumes to the history an uninterrupted run writes. A full disk under an evaluation
+(a plate's checkpoint) stops the run the same way, and the resumed run continues the
+evaluation from its last whole checkpoint."""
 
 import errno
 import json
 import os
 from pathlib import Path
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 
 from spanbo import durable
 from spanbo.cli import main
+from spanbo.executors import InlineExecutor, ProcessExecutor
 from spanbo.history import read_rows
+from spanbo.objectives.base import Evaluation, Objective, evaluate
 
 CONFIG = "seed = 2\n[design]\ninitial = 5\n[optimizer]\niterations = 3\n[plots]\nenabled = false\n"
 TIMING = {"wall_s", "started", "finished"}
@@ -113,3 +118,119 @@ def test_an_append_to_a_full_device_names_the_file():
     with pytest.raises(OSError) as e:
         durable.append_durable("/dev/full", b"a row\n")
     assert e.value.errno == errno.ENOSPC and e.value.filename == "/dev/full"
+
+
+# --- a full disk under a plate evaluation's checkpoint -------------------------------
+
+PLATE_CONFIG = (
+    "seed = 1\n[objective]\nkind = 'plate'\n[design]\ninitial = 2\n"
+    "[optimizer]\niterations = 0\n[plots]\nenabled = false\n"
+)
+
+
+class FillingAtCheckpoint(FillingDisk):
+    """A disk that fills while the ``evaluation``-th evaluation of a run (from 0)
+    writes its second checkpoint: the first is on disk, whole."""
+
+    def __init__(self, evaluation: int | None):
+        super().__init__()
+        self.evaluation, self.saves = evaluation, {}
+
+    def fsync(self, fd):
+        name = os.readlink(f"/proc/self/fd/{fd}")
+        if "/checkpoints/" in name and not self.full:
+            digest = Path(name).name.split(".")[1]  # .<digest>.npz.<pid>.tmp
+            self.saves[digest] = self.saves.get(digest, 0) + 1
+            if len(self.saves) - 1 == self.evaluation and self.saves[digest] == 2:
+                self.full = True
+        super().fsync(fd)
+
+
+@pytest.fixture(scope="module")
+def short_plate(tmp_path_factory):
+    """The plate campaign's objective on a short run (9 steps on the quick grid), with
+    a checkpoint after every chunk of steps and one force-system cache for the module."""
+    from spanbo.objectives.plate import Plate
+
+    cache = str(tmp_path_factory.mktemp("ib-cache"))
+    made = Plate.from_config.__func__
+
+    def from_config(cls, *a, **kw):
+        obj = made(cls, *a, **kw)
+        obj.case.update(resolution="quick", t_skip=0.05, t_end=0.1)
+        obj.cache_dir, obj.checkpoint_every_s = cache, 0.0
+        return obj
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(Plate, "from_config", classmethod(from_config))
+        base = tmp_path_factory.mktemp("plate")
+        (base / "c.toml").write_text(PLATE_CONFIG)
+        disk = FillingAtCheckpoint(None)
+        mp.setattr(durable, "os", disk)
+        r = optimize(base / "c.toml", base / "ref")
+        assert r.exit_code == 0, r.output
+        assert all(n >= 2 for n in disk.saves.values()) and len(disk.saves) == 2
+        mp.undo()
+        mp.setattr(Plate, "from_config", classmethod(from_config))
+        yield base / "c.toml", read_rows(base / "ref" / "history.csv")
+
+
+def test_a_disk_full_in_a_plate_checkpoint_is_one_line_and_the_evaluation_resumes(
+    short_plate, tmp_path, monkeypatch
+):
+    cfg, expected = short_plate
+    out = tmp_path / "run"
+    disk = FillingAtCheckpoint(1)
+    monkeypatch.setattr(durable, "os", disk)
+    r = optimize(cfg, out)
+    monkeypatch.undo()
+    assert disk.full and r.exit_code == 1, (r.exit_code, r.output[-500:])
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr[-800:]
+    assert lines[0].startswith(f"error: cannot write {out.resolve()}/checkpoints/"), lines[0]
+    assert "No space left on device" in lines[0] and "run the same command again" in lines[0]
+    # the evaluation is not recorded as failed: the first is in the history, the
+    # second in flight in the state, its first checkpoint whole, no temporary left
+    assert [row["id"] for row in read_rows(out / "history.csv")] == ["0"]
+    assert [p["id"] for p in json.loads((out / "state.json").read_text())["pending"]] == [1]
+    (saved,) = (out / "checkpoints").iterdir()
+    step = int(np.load(saved)["step"])
+    assert 0 < step < 9
+    r = optimize(cfg, out)
+    assert r.exit_code == 0, r.output[-500:]
+    got = read_rows(out / "history.csv")
+    assert [row["status"] for row in got] == ["ok", "ok"]
+    assert json.loads(got[1]["info"])["resumed_at_step"] == step
+    assert not list((out / "checkpoints").iterdir())
+    for a, b in zip(got, expected, strict=True):
+        assert {k: a[k] for k in ("id", "A", "k")} == {k: b[k] for k in ("id", "A", "k")}
+        assert float(a["objective"]) == pytest.approx(float(b["objective"]), rel=1e-12)
+
+
+class WritesAFile(Objective):
+    """An evaluation that writes ``path``: on /dev/full, ENOSPC from the kernel, in
+    whichever process runs it."""
+
+    names, default_bounds = ("x",), ((0.0, 1.0),)
+
+    def __init__(self, path: str = "/dev/full"):
+        self.path = path
+
+    def __call__(self, x):
+        durable.append_durable(self.path, b"0.5\n")
+        return Evaluation(0.5)
+
+
+@pytest.mark.parametrize("executor", [InlineExecutor, lambda: ProcessExecutor(1)])
+def test_a_full_disk_in_an_evaluation_stops_the_run_instead_of_failing_the_point(executor):
+    ex = executor()
+    try:
+        h = ex.submit(WritesAFile(), {"x": 0.5})
+        with pytest.raises(OSError) as e:
+            ex.wait_any([h])
+    finally:
+        ex.shutdown()
+    assert e.value.errno == errno.ENOSPC and e.value.filename == "/dev/full"
+    # any other error is the evaluation's own: a failed evaluation, the run goes on
+    ev = evaluate(WritesAFile("/no/such/dir/out.txt"), {"x": 0.5})
+    assert ev.status == "failed" and "No such file or directory" in ev.error

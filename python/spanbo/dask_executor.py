@@ -40,6 +40,7 @@ import time
 from pathlib import Path
 from urllib.parse import urlsplit
 
+from .durable import is_disk_error
 from .exits import ConfigError
 from .objectives.base import Evaluation
 from .threads import VARIABLES, limit_threads, threads_per_worker
@@ -288,6 +289,8 @@ class DaskExecutor:
                 exc = fut.exception()
             except Exception as e:  # noqa: BLE001 - the future itself could not be read
                 exc = e
+            if is_disk_error(exc):
+                raise exc  # a full disk on the worker stops the campaign (objectives.base)
             name = type(exc).__name__
             reason = "worker died" if name == "KilledWorker" else f"{name}: {exc}"
             out.append((fut, Evaluation.failed(reason)))

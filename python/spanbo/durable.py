@@ -10,6 +10,11 @@ from pathlib import Path
 DISK_ERRORS = frozenset({errno.ENOSPC, errno.EDQUOT, errno.EFBIG, errno.EROFS, errno.EIO})
 
 
+def is_disk_error(e: BaseException) -> bool:
+    """``e`` is a write the disk refused (full, over quota, read-only, failing)."""
+    return isinstance(e, OSError) and e.errno in DISK_ERRORS
+
+
 def fsync_dir(path: Path) -> None:
     """Make a rename or a new file in ``path`` durable."""
     try:

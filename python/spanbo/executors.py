@@ -14,6 +14,7 @@ from concurrent.futures.process import BrokenProcessPool
 from typing import Protocol, runtime_checkable
 
 from .dask_executor import DaskExecutor, check_available
+from .durable import is_disk_error
 from .exits import TERMINATED, exit_on_sigterm
 from .objectives.base import Evaluation, Objective, evaluate
 from .objectives.supervise import die_with_parent
@@ -127,6 +128,8 @@ class ProcessExecutor:
             except BrokenProcessPool:
                 broken = True
             except Exception as e:  # noqa: BLE001
+                if is_disk_error(e):
+                    raise  # a full disk in the worker stops the campaign (objectives.base)
                 out.append((h, Evaluation.failed(f"{type(e).__name__}: {e}")))
                 del self._jobs[h]
             del job

@@ -9,6 +9,7 @@ import traceback
 from dataclasses import dataclass, field
 from typing import Any
 
+from ..durable import is_disk_error
 from ..progress import ProgressFile
 
 
@@ -49,7 +50,10 @@ class Objective:
 
 
 def evaluate(objective: Objective, x: dict[str, float], progress: str | None = None) -> Evaluation:
-    """Run one evaluation; any exception becomes a failed evaluation with its reason.
+    """Run one evaluation; any exception becomes a failed evaluation with its reason,
+    but a write the disk refused (a full disk under a plate's checkpoint or force-system
+    cache) is raised: the point is not at fault, so the campaign stops with what it
+    wrote intact and evaluates the point again when it resumes.
     ``progress``: the path of its progress file (progress.py), kept while it runs."""
     t0 = time.time()
     pf = ProgressFile(progress) if progress else None
@@ -59,6 +63,8 @@ def evaluate(objective: Objective, x: dict[str, float], progress: str | None = N
         else:
             ev = objective(x)
     except Exception as e:  # noqa: BLE001 - a failed evaluation must not stop the campaign
+        if is_disk_error(e):
+            raise
         tb = traceback.format_exc(limit=3).strip().splitlines()
         ev = Evaluation.failed(f"{type(e).__name__}: {e}", traceback=" | ".join(tb[-3:]))
     finally:
