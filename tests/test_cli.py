@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from helpers import ROOT, killed_mid_run, spanbo
+from helpers import ROOT, killed_mid_run, optimize, spanbo
 
 TIMING = {"wall_s", "started", "finished"}
 
@@ -81,7 +81,13 @@ def test_optimize_writes_history_config_and_figures(tmp_path):
     assert str(out / "figures" / "history.png") in redrawn
     assert (out / "figures" / "history.png").stat().st_size > 10_000
     # a second run on the finished directory resumes, repeats nothing and ends the same
-    again = spanbo("optimize", ROOT / "configs" / "cosine.toml", "--out", out, check=True)
+    # (without its figures again: [plots] may change on resume)
+    text = (ROOT / "configs" / "cosine.toml").read_text()
+    assert text.count("\n[plots]\n") == 1
+    cfg = _write(
+        tmp_path, "cosine.toml", text.replace("\n[plots]\n", "\n[plots]\nenabled = false\n")
+    )
+    again = spanbo("optimize", cfg, "--out", out, check=True)
     assert _rows(out) == rows
     assert "#" not in "".join(ln[:1] for ln in again.stdout.splitlines())
 
@@ -111,7 +117,7 @@ def test_workers_override_is_recorded_and_may_change_on_resume(tmp_path):
         tmp_path,
         "c.toml",
         "[objective]\nkind = 'cosine'\n[variables]\nx1 = [-1.0, 1.0]\nx2 = [-1.0, 1.0]\n"
-        "[design]\ninitial = 4\n[optimizer]\niterations = 1\n",
+        "[design]\ninitial = 4\n[optimizer]\niterations = 1\n[plots]\nenabled = false\n",
     )
     out = tmp_path / "run"
     spanbo("optimize", cfg, "--out", out, "--workers", 2, "--max-evaluations", 4, check=True)
@@ -182,15 +188,17 @@ def test_resume_after_sigkill_equals_an_uninterrupted_run(tmp_path):
         "seed = 4\n[design]\ninitial = 10\n[optimizer]\niterations = 10\n[plots]\nenabled = false\n"
     )
     cfg = _write(tmp_path, "c.toml", text)
+    # the driver killed is a process of its own; the uninterrupted run and the resumed
+    # ones run in this one (the same code, without a Python start-up each)
     ref = tmp_path / "ref"
-    spanbo("optimize", cfg, "--out", ref, "--quiet", check=True)
+    optimize(cfg, ref)
     expected = _rows(ref)
     assert len(expected) == 20
     rng = np.random.default_rng(11)
     for trial in range(3):
         out = tmp_path / f"killed{trial}"
         partial = killed_mid_run(cfg, out, float(rng.uniform(0.0, 1.5)))
-        spanbo("optimize", cfg, "--out", out, "--quiet", check=True)
+        optimize(cfg, out)
         got = _rows(out)
         assert got == expected, f"trial {trial}: killed after {partial} rows"
         print(f"trial {trial}: killed after {partial} of {len(expected)} rows")
@@ -223,12 +231,12 @@ def test_resume_after_sigkill_with_two_workers_equals_an_uninterrupted_run(tmp_p
     cfg = _write(tmp_path, "c.toml", tomli_w.dumps(doc))
     keep = lambda rows: [{k: v for k, v in r.items() if k != "info"} for r in rows]  # noqa: E731
     ref = tmp_path / "ref"
-    spanbo("optimize", cfg, "--out", ref, "--quiet", check=True)
+    optimize(cfg, ref)
     expected = keep(_rows(ref))
     assert [r["id"] for r in expected] == [str(i) for i in range(11)]
     rng = np.random.default_rng(3)
     for trial in range(2):
         out = tmp_path / f"killed{trial}"
         partial = killed_mid_run(cfg, out, float(rng.uniform(0.3, 2.0)))
-        spanbo("optimize", cfg, "--out", out, "--quiet", check=True)
+        optimize(cfg, out)
         assert keep(_rows(out)) == expected, f"trial {trial}: killed after {partial} rows"
