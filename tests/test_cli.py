@@ -143,6 +143,19 @@ def test_workers_override_is_recorded_and_may_change_on_resume(tmp_path):
     assert json.loads(r.stdout.strip().splitlines()[-1])["in_flight"][0]["id"] == 5
 
 
+def test_the_help_of_optimize_says_what_runs_without_a_config():
+    from click.testing import CliRunner
+
+    from spanbo.cli import main
+    from spanbo.config import from_dict
+    from spanbo.defaults import default_config
+
+    text = " ".join(CliRunner().invoke(main, ["optimize", "--help"]).output.split())
+    cfg = from_dict(default_config())
+    assert cfg.objective.kind == "plate" and cfg.campaign_evaluations == 35
+    assert "configs/paper-quick.toml), 35 flow simulations" in text
+
+
 def test_missing_config_and_unknown_function_exit_2(tmp_path):
     p = spanbo("optimize", tmp_path / "none.toml", "--out", tmp_path / "r")
     assert p.returncode == 2 and "cannot read" in p.stderr

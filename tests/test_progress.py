@@ -161,3 +161,20 @@ def test_the_board_draws_one_line_per_evaluation_on_a_terminal(tmp_path):
     assert "#4 A=0.5 k=0.5:" in text and "5/10" in text and "#5 A=0.1 k=0.9: running" in text
     board.stop()
     pf.close()
+
+
+def test_a_plate_evaluation_reports_every_chunk_of_its_time_steps(tmp_path):
+    """The plate objective hands the solver's progress to the callback the executor
+    gives it (a ProgressFile): the step, the steps in all and the simulated time."""
+    from spanbo.objectives.plate import Plate
+
+    obj = Plate(resolution="quick", t_skip=0.05, t_end=0.1, cache_dir=str(tmp_path))
+    calls = []
+    ev = obj({"A": 0.5, "k": 0.5}, progress=lambda *c: calls.append(c))
+    assert obj.reports_progress and ev.status == "ok"
+    steps, dt = ev.info["steps"], ev.info["dt"]
+    assert len(calls) >= 2 and {total for _, total, _ in calls} == {steps}
+    done = [d for d, _, _ in calls]
+    assert done == sorted(set(done)) and done[-1] == steps
+    for d, _, info in calls:
+        assert info["time"] == pytest.approx(d * dt, rel=1e-9)

@@ -207,7 +207,9 @@ def _run_campaign(cfg, out, quiet: bool, as_json: bool) -> None:
 @click.option("--json", "as_json", is_flag=True, help="Last stdout line: the result as JSON.")
 @guarded
 def optimize(config, out, workers, threads, max_evaluations, quiet, as_json):
-    """Run the optimisation that CONFIG (TOML) describes; without CONFIG, the default."""
+    """Run the optimisation that CONFIG (TOML) describes. Without CONFIG: the study's
+    campaign at the quick resolution (configs/paper-quick.toml), 35 flow simulations,
+    about half an hour on 2 cores, in runs/paper-quick."""
     if config is None:
         cfg, name = from_dict(default_config()), DEFAULT_NAME
     else:
