@@ -130,15 +130,16 @@ PLATE_CONFIG = (
 
 class FillingAtCheckpoint(FillingDisk):
     """A disk that fills while the ``evaluation``-th evaluation of a run (from 0)
-    writes its second checkpoint: the first is on disk, whole."""
+    writes its second checkpoint (a file whose path holds ``where``): the first is on
+    disk, whole."""
 
-    def __init__(self, evaluation: int | None):
+    def __init__(self, evaluation: int | None, where: str = "/checkpoints/"):
         super().__init__()
-        self.evaluation, self.saves = evaluation, {}
+        self.evaluation, self.where, self.saves = evaluation, where, {}
 
     def fsync(self, fd):
         name = os.readlink(f"/proc/self/fd/{fd}")
-        if "/checkpoints/" in name and not self.full:
+        if self.where in name and not self.full:
             digest = Path(name).name.split(".")[1]  # .<digest>.npz.<pid>.tmp
             self.saves[digest] = self.saves.get(digest, 0) + 1
             if len(self.saves) - 1 == self.evaluation and self.saves[digest] == 2:
@@ -147,12 +148,18 @@ class FillingAtCheckpoint(FillingDisk):
 
 
 @pytest.fixture(scope="module")
-def short_plate(tmp_path_factory):
+def ib_cache(tmp_path_factory):
+    """One force-system cache for the module's plate runs."""
+    return str(tmp_path_factory.mktemp("ib-cache"))
+
+
+@pytest.fixture(scope="module")
+def short_plate(tmp_path_factory, ib_cache):
     """The plate campaign's objective on a short run (9 steps on the quick grid), with
-    a checkpoint after every chunk of steps and one force-system cache for the module."""
+    a checkpoint after every chunk of steps."""
     from spanbo.objectives.plate import Plate
 
-    cache = str(tmp_path_factory.mktemp("ib-cache"))
+    cache = ib_cache
     made = Plate.from_config.__func__
 
     def from_config(cls, *a, **kw):
@@ -234,3 +241,30 @@ def test_a_full_disk_in_an_evaluation_stops_the_run_instead_of_failing_the_point
     # any other error is the evaluation's own: a failed evaluation, the run goes on
     ev = evaluate(WritesAFile("/no/such/dir/out.txt"), {"x": 0.5})
     assert ev.status == "failed" and "No such file or directory" in ev.error
+
+
+def test_a_disk_full_in_evaluate_s_checkpoint_is_one_line_and_the_run_continues(
+    ib_cache, tmp_path, monkeypatch
+):
+    out = tmp_path / "ev"
+    argv = ["evaluate", "--A", "0.5", "--k", "0.5", "--resolution", "quick", "--t-skip"]
+    argv += ["0.05", "--t-end", "0.1", "--checkpoint-every", "1e-9", "--quiet", "--json"]
+    argv += ["--out", str(out), "--cache-dir", ib_cache]
+    disk = FillingAtCheckpoint(0, where="/.checkpoint.npz.")
+    monkeypatch.setattr(durable, "os", disk)
+    r = CliRunner().invoke(main, argv)
+    monkeypatch.undo()
+    assert disk.full and r.exit_code == 1, (r.exit_code, r.output[-500:])
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr[-800:]
+    assert lines[0].startswith(f"error: cannot write {out}/checkpoint.npz: No space left")
+    assert sorted(p.name for p in out.iterdir()) == ["checkpoint.npz"]
+    step = int(np.load(out / "checkpoint.npz")["step"])
+    assert 0 < step < 9
+    r = CliRunner().invoke(main, argv)
+    assert r.exit_code == 0, r.output[-500:]
+    assert f"continued from the checkpoint at step {step}" in r.stdout
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    assert not (out / "checkpoint.npz").exists()
+    forces = np.loadtxt(out / "forces.csv", delimiter=",", skiprows=1)
+    assert forces.shape == (res["steps"], 4) and np.all(np.diff(forces[:, 0]) > 0)
