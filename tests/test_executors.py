@@ -409,13 +409,15 @@ def _halves(tmp_path, name, slow, fast, order):
 def test_in_proposal_order_the_history_does_not_depend_on_which_evaluation_finishes_first(
     tmp_path,
 ):
-    a, _ = _halves(tmp_path, "a", 0.5, 0.02, "proposal")
-    b, _ = _halves(tmp_path, "b", 0.02, 0.5, "proposal")
+    # one half of the box sleeps a second longer than the other: more than a loaded
+    # machine's start-up jitter of the commands
+    a, _ = _halves(tmp_path, "a", 1.0, 0.02, "proposal")
+    b, _ = _halves(tmp_path, "b", 0.02, 1.0, "proposal")
     assert [r["id"] for r in a] == [str(i) for i in range(9)]
     assert a == b
     # the same two runs told in the order of arrival: the evaluations did finish in
     # different orders, and the hedged proposals differ
-    ra, order_a = _halves(tmp_path, "ra", 0.5, 0.02, "arrival")
-    rb, order_b = _halves(tmp_path, "rb", 0.02, 0.5, "arrival")
+    ra, order_a = _halves(tmp_path, "ra", 1.0, 0.02, "arrival")
+    rb, order_b = _halves(tmp_path, "rb", 0.02, 1.0, "arrival")
     assert order_a != order_b
     assert sorted(ra, key=lambda r: int(r["id"])) != sorted(rb, key=lambda r: int(r["id"]))
