@@ -40,7 +40,8 @@ def test_one_level_is_the_single_level_gp(settings):
 def test_nested_recursive_model_equals_joint_cokriging():
     """For a nested design with known parameters, the recursive predictor equals the
     Kennedy-O'Hagan co-kriging predictor built from the joint covariance of both levels
-    (Le Gratiet and Garnier 2014): mean and variance."""
+    (Le Gratiet and Garnier 2014): mean and variance, the latter less the variance of
+    the estimate of (beta, rho), which a model with known parameters does not have."""
     rng = np.random.default_rng(0)
     x1 = _box(rng, 16)
     x2 = x1[::3]  # nested
@@ -75,8 +76,45 @@ def test_nested_recursive_model_equals_joint_cokriging():
     mu_joint = rho * c1 + c2 + ks.T @ sol[:, 0]
     var_joint = np.diag(cov(xs, 1, xs, 1)) - np.einsum("ij,ij->j", ks, sol[:, 1:])
     mu, sd = mf.predict(xs)
+    known = sd**2 - g2.trend_var(xs, mf.predict(xs, 0)[0])
     assert np.allclose(mu, mu_joint, rtol=1e-7, atol=1e-7 * np.std(y2))
-    assert np.allclose(sd**2, var_joint, rtol=1e-5, atol=1e-9 * s2**2)
+    assert np.allclose(known, var_joint, rtol=1e-5, atol=1e-9 * s2**2)
+
+
+@pytest.mark.parametrize("n_high", [2, 7])
+def test_trend_variance_is_the_limit_of_a_diffuse_prior_on_beta_and_rho(n_high):
+    """The top level's prediction equals that of a GP whose covariance adds c F F^T,
+    a Gaussian prior of variance c on the regression coefficients (beta, rho), as c
+    grows (universal kriging): the mean is the GLS one, the variance gains
+    h^T (F^T K^-1 F)^-1 h. With two points rho is fixed at 1 and F = [1]."""
+    rng = np.random.default_rng(4)
+    x1 = _box(rng, 15)
+    x2 = x1[:n_high]
+    hypers = [Hyper((0.4,), 1.0, 1e-5), Hyper((0.5,), 0.3, 0.05)]  # well conditioned
+    mf = MultiFidelityGP(BOUNDS, 2).fit([x1, x2], [_f_low(x1), _f_high(x2)], rng, hypers=hypers)
+    g = mf.models[1]
+    xs = _box(rng, 8)
+    m_star = mf.predict(xs, 0)[0]
+    f = g._basis()
+    f_star = g._regressors(m_star).T
+    t = g._target((g.y_raw - g.y_mean) / g.y_std)
+    kmat = _kernel("se", _sqdist(g.u, g.u, g.ell), g.sf2) + g.sn2 * np.eye(len(x2))
+    ks = _kernel("se", _sqdist(g.u, g.to_unit(xs), g.ell), g.sf2)
+    c = 1e6
+    k_aug = kmat + c * f @ f.T
+    ks_aug = ks + c * f @ f_star.T
+    sol = np.linalg.solve(k_aug, np.c_[t, ks_aug])
+    mu_z = ks_aug.T @ sol[:, 0]
+    var_z = g.sf2 + g.sn2 + c * np.sum(f_star**2, axis=1)
+    var_z = var_z - np.einsum("ij,ij->j", ks_aug, sol[:, 1:])
+    # in objective units: y_mean + y_std z, plus the rho m taken out of z when rho = 1
+    mu_lim = g.y_mean + g.y_std * mu_z + (m_star - g.y_mean if n_high < 3 else 0.0)
+    mu, sd = mf.predict(xs)
+    _, sd_low = mf.predict(xs, 0)
+    var_lim = g.rho**2 * sd_low**2 + g.y_std**2 * var_z
+    assert np.allclose(mu, mu_lim, rtol=1e-6, atol=1e-6 * np.std(_f_high(xs)))
+    assert np.allclose(sd**2, var_lim, rtol=1e-4)
+    assert np.all(g.trend_var(xs, m_star) > 0)
 
 
 def test_an_exact_scale_between_levels_is_found():

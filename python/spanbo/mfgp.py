@@ -23,7 +23,15 @@ kernels (gp.py). Each level is fitted on its own data, given the level below:
 Prediction at level l (the recursion, exact for nested designs):
 
     mu_l(x)   = rho_l mu_{l-1}(x) + beta_l + mu_delta_l(x)
-    var_l(x)  = rho_l^2 var_{l-1}(x) + var_delta_l(x)
+    var_l(x)  = rho_l^2 var_{l-1}(x) + var_delta_l(x) + h_l(x)^T (F^T K^-1 F)^-1 h_l(x)
+
+with F = [1, m_{l-1}(X_l)] the regressors at the level's points, K their covariance
+and h_l(x) = [1, mu_{l-1}(x)] - F^T K^-1 k(X_l, x): the last term is the variance
+that the estimate of (beta_l, rho_l) adds, the universal-kriging term of Le Gratiet
+and Garnier's predictor (the limit of a Gaussian prior on (beta_l, rho_l) whose
+variance grows without bound). Without it a level fitted on a few points, where
+(beta_l, rho_l) are barely determined, reports the standard deviation of a model
+whose scale and offset were known.
 
 and cov(f_k(x), f_l(x)) = rho_{k+1} ... rho_l var_k(x) for k < l, from which the
 correlation of a level with the top one follows (``correlation``). As in gp.py, each
@@ -34,7 +42,7 @@ outputs and scales its inputs to the unit box.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import LinAlgError, cho_solve
+from scipy.linalg import LinAlgError, cho_solve, solve_triangular
 
 from .gp import (
     LENGTH_BOUNDS,
@@ -62,6 +70,40 @@ class Discrepancy(GaussianProcess):
     def fit(self, x, y, m, rng, hyper: Hyper | None = None) -> Discrepancy:
         self.m_raw = np.asarray(m, dtype=float).ravel()
         return super().fit(x, y, rng, hyper)
+
+    def _regressors(self, mu_below) -> np.ndarray:
+        """The regressors at prediction points, (p, m): [1, (mu - y_mean) / y_std], or
+        [1] when rho is fixed at 1; ``mu_below`` is the level below's posterior mean
+        there (objective units)."""
+        mu_below = np.atleast_1d(np.asarray(mu_below, dtype=float))
+        ones = np.ones(len(mu_below))
+        if len(self.m_raw) < 3:
+            return ones[None, :]
+        return np.vstack([ones, (mu_below - self.y_mean) / self.y_std])
+
+    def trend_var(self, x, mu_below) -> np.ndarray:
+        """h^T (F^T K^-1 F)^-1 h at x: (m, d), the variance the estimate of (beta, rho)
+        adds to the level's prediction, in objective units (squared)."""
+        u = self.to_unit(np.atleast_2d(x))
+        ks = _kernel(self.settings.kernel, _sqdist(self.u, u, self.ell), self.sf2)
+        h = self._regressors(mu_below) - self.kinv_f.T @ ks
+        v = solve_triangular(self.a_low, h, lower=True, check_finite=False)
+        return self.y_std**2 * np.einsum("ij,ij->j", v, v)
+
+    def trend_var_with_grad(self, x, mu_below: float, dmu_below) -> tuple[float, np.ndarray]:
+        """``trend_var`` at one point x: (d,) and its gradient, given the level below's
+        mean and its gradient there."""
+        u = self.to_unit(np.asarray(x, dtype=float)[None, :])
+        diff = (u[0][None, :] - self.u) / self.ell**2
+        r2 = _sqdist(self.u, u, self.ell)[:, 0]
+        ks = _kernel(self.settings.kernel, r2, self.sf2)
+        dks = 2.0 * _kernel_dr2(self.settings.kernel, r2, self.sf2)[:, None] * diff
+        h = self._regressors(mu_below)[:, 0] - self.kinv_f.T @ ks
+        dh = -(self.kinv_f.T @ dks) / self._span()  # (p, d), objective coordinates
+        if len(h) > 1:
+            dh[1] += np.asarray(dmu_below, dtype=float) / self.y_std
+        w = cho_solve((self.a_low, True), h)
+        return self.y_std**2 * float(h @ w), self.y_std**2 * 2.0 * (dh.T @ w)
 
     def _basis(self) -> np.ndarray:
         """Regressors in standardised units: [1, (m - y_mean) / y_std], or [1] alone
@@ -127,6 +169,8 @@ class Discrepancy(GaussianProcess):
         self.mean_z = float(coef[0])  # beta in standardised units (with rho m taken out)
         self.rho = float(coef[1]) if len(coef) > 1 else 1.0
         self.alpha = cho_solve((self.low, True), t - f @ coef)
+        self.kinv_f = cho_solve((self.low, True), f)
+        self.a_low, _ = robust_cholesky(f.T @ self.kinv_f)
 
     def offset(self) -> float:
         """mu_l = rho mu_{l-1} + offset + y_std * (k*^T alpha): the constant that the
@@ -193,8 +237,9 @@ class MultiFidelityGP:
         var = sd * sd
         for m in self.models[1 : lev + 1]:
             md, sdd = m.predict(x)
+            tv = m.trend_var(x, mu)
             mu = m.rho * mu + m.offset() + (md - m.y_mean)
-            var = m.rho**2 * var + sdd * sdd
+            var = m.rho**2 * var + sdd * sdd + tv
         return mu, np.sqrt(var)
 
     def predict_with_grad(self, x, level: int = -1):
@@ -204,10 +249,11 @@ class MultiFidelityGP:
         var, dvar = sd * sd, 2.0 * sd * dsd
         for m in self.models[1 : lev + 1]:
             md, sdd, dmd, dsdd = m.predict_with_grad(x)
+            tv, dtv = m.trend_var_with_grad(x, mu, dmu)
             mu = m.rho * mu + m.offset() + (md - m.y_mean)
             dmu = m.rho * dmu + dmd
-            var = m.rho**2 * var + sdd * sdd
-            dvar = m.rho**2 * dvar + 2.0 * sdd * dsdd
+            var = m.rho**2 * var + sdd * sdd + tv
+            dvar = m.rho**2 * dvar + 2.0 * sdd * dsdd + dtv
         sd = np.sqrt(var)
         return mu, sd, dmu, dvar / (2.0 * sd)
 
