@@ -135,6 +135,8 @@ MALFORMED = [
     FID + "budget = 5\ncost = 'guess'\n",
     FID + "budget = 5\nstop_tolerance = -1\n",
     FID + "budget = 5\nstop_tolerance = nan\n",
+    FID + "budget = 5\nstop_min_top_per_dim = -1\n",
+    FID + "budget = 5\nstop_min_top_per_dim = inf\n",
     FID + "budget = 5\ninitial = [3, 5]\n",
     FID + "budget = 5\ninitial = [0, 0]\n",
     FID + "budget = 5\ninitial = [5, 1]\n",

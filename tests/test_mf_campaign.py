@@ -185,11 +185,15 @@ def test_report_prints_levels_costs_and_the_top_level_optimum(tmp_path):
     assert {Path(f).name for f in p.stdout.split()} == {"cost.png", "levels.png"}
 
 
-def stop_rule_run(tmp_path: Path, extra: str, budget: str, tolerance: float):
+def stop_rule_run(tmp_path: Path, extra: str, budget: str, tolerance: float, min_top: float = 0):
     """A campaign of the command script (``extra``: its options) with the stop rule at
-    ``tolerance``: the CLI's result and result.json."""
+    ``tolerance``, the top level's minimum of evaluations at ``min_top`` per dimension:
+    the CLI's result and result.json."""
     cfg = tmp_path / "c.toml"
-    fidelity = f"{budget}\nprior_costs = [1, 10]\ncost = 'prior'\nstop_tolerance = {tolerance}\n"
+    fidelity = (
+        f"{budget}\nprior_costs = [1, 10]\ncost = 'prior'\nstop_tolerance = {tolerance}\n"
+        f"stop_min_top_per_dim = {min_top}\n"
+    )
     cfg.write_text(command_config(extra=extra, fidelity=fidelity))
     r = optimize(cfg, tmp_path / "run")
     return r, json.loads((tmp_path / "run" / "result.json").read_text())

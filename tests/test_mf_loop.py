@@ -74,7 +74,7 @@ def test_a_run_keeps_to_its_budget_ends_at_the_top_and_repeats_for_a_seed():
     prob = ForresterMF()
     runs = []
     for _ in range(2):
-        opt = MultiFidelityOptimizer(prob.default_bounds, prob.costs, 7.0, seed=3)
+        opt = MultiFidelityOptimizer(prob.default_bounds, prob.costs, 7.0, seed=0)
         runs.append(_drive(opt, prob))
         assert opt.spent <= 7.0 + 1e-9 and opt.spent > 7.0 - 1.0
         assert runs[-1][-1][1] == 1  # the last evaluation is a top-level one,
@@ -141,3 +141,28 @@ def test_cli_budget_runs_and_bad_input():
     ):
         r = CliRunner().invoke(main, argv)
         assert r.exit_code == 2 and r.output.startswith("error: "), (argv, r.output)
+
+
+@pytest.mark.parametrize("per_dim,top", [(0.0, 3), (6.0, 6), (4.5, 5)])
+def test_the_top_level_stops_only_after_its_minimum_of_evaluations(per_dim, top):
+    """A stop tolerance so large that every level's largest EI is below it: the cheap
+    level is dropped at the first hedged proposal, and the run ends at the first ask
+    after the top level has ceil(per_dim x d) evaluations (d = 1), never before; the
+    nested design gives it 3."""
+    prob = ForresterMF()
+    opt = MultiFidelityOptimizer(
+        prob.default_bounds,
+        prob.costs,
+        50.0,
+        seed=1,
+        initial=(5, 3),
+        stop_tolerance=1e9,
+        stop_min_top_per_dim=per_dim,
+    )
+    _drive(opt, prob)
+    low, high = opt.s.exhausted
+    assert low["level"] == 0 and low["at"] == 8  # the first ask after the design
+    assert high["level"] == 1 and opt.stop_reason() is high
+    assert opt.counts() == [5, top] and high["at"] == 5 + top
+    assert 0 <= high["max_ei"] < high["tolerance"] * high["error"]
+    assert opt.spent < 50.0 - 10.0  # the budget did not end it

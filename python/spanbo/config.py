@@ -23,6 +23,7 @@ import tomli_w
 
 from .acquisition import DEFAULT_PORTFOLIO, portfolio
 from .defaults import (
+    MF_STOP_MIN_TOP_PER_DIM,
     PLATE_PRIOR_COSTS,
     PRESETS,
     RESOLUTION,
@@ -299,7 +300,8 @@ class FidelityConfig:
     until a level has been measured (``cost = "measured"``: the mean wall time of its
     evaluations) or throughout (``cost = "prior"``); ``initial`` the nested design's
     points per level (empty: mf_loop.initial_sizes); ``stop_tolerance`` the stop rule's
-    tolerance, relative to each level's error (0 = off)."""
+    tolerance, relative to each level's error (0 = off); ``stop_min_top_per_dim`` the
+    top-level evaluations per design variable before the rule may end the campaign."""
 
     levels: tuple[str, ...] = ()
     budget: float = 0.0
@@ -307,6 +309,7 @@ class FidelityConfig:
     cost: str = "measured"
     initial: tuple[int, ...] = ()
     stop_tolerance: float = 0.0
+    stop_min_top_per_dim: float = MF_STOP_MIN_TOP_PER_DIM
 
     @property
     def on(self) -> bool:
@@ -354,6 +357,11 @@ class FidelityConfig:
             math.isfinite(self.stop_tolerance) and 0 <= self.stop_tolerance <= 1e6,
             f"{p}.stop_tolerance",
             "must be >= 0 and finite (0 = off)",
+        )
+        _check(
+            math.isfinite(self.stop_min_top_per_dim) and 0 <= self.stop_min_top_per_dim <= 1e6,
+            f"{p}.stop_min_top_per_dim",
+            "must be >= 0 and finite (0 = no minimum)",
         )
 
 
@@ -792,6 +800,7 @@ RESUMABLE = {
     ("objective", "cache_dir"),
     ("fidelity", "budget"),
     ("fidelity", "stop_tolerance"),
+    ("fidelity", "stop_min_top_per_dim"),
 }
 
 

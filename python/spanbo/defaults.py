@@ -167,6 +167,14 @@ def default_config() -> dict:
 # (quick 0.0122 x 1914, standard 0.073 x 3828, fine 0.406 x 7656), in quick units.
 PLATE_PRIOR_COSTS = {"quick": 1.0, "standard": 12.0, "fine": 133.0}
 
+# The multi-fidelity stop rule ends a campaign only once its top level has at least
+# this many evaluations per design variable (fidelity.stop_min_top_per_dim): the rule
+# reads the top level's largest expected improvement, which rests on the standard
+# deviation of the top level's discrepancy GP, and a GP's hyperparameters are not
+# trusted before n = 10 d points (Loeppky, Sacks and Welch 2009). Lower levels are
+# dropped by the rule as before (the campaign goes on at the levels above them).
+MF_STOP_MIN_TOP_PER_DIM = 10.0
+
 # Progress of the evaluations in flight (progress.py): each writes its progress file
 # at most every PROGRESS_WRITE_S seconds; the driver reads them every PROGRESS_POLL_S
 # seconds for its bars and, when stderr is not a terminal (a batch job's log), prints

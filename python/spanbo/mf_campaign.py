@@ -62,6 +62,7 @@ def make_mf_optimizer(cfg: Config) -> MultiFidelityOptimizer:
         memory=o.memory,
         members=portfolio(o.portfolio),
         stop_tolerance=fid.stop_tolerance,
+        stop_min_top_per_dim=fid.stop_min_top_per_dim,
     )
 
 

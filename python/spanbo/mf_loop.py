@@ -30,7 +30,10 @@ over the points evaluated at both levels, is the change between two levels the r
 has measured; a level's error e_l is D_{l+1} below the top and D_top at the top. Before
 every hedged proposal, a level whose largest EI over the box (z = 0, objective units,
 over its own best value) is below t e_l takes no more evaluations: a lower level for
-good (the level rule moves up), the top level ends the run.
+good (the level rule moves up), the top level ends the run, but only once the top level
+has ceil(``stop_min_top_per_dim`` d) successful evaluations (defaults.py): before that
+its standard deviation, which its EI reads, rests on a discrepancy GP fitted to too
+few points.
 
 The recommended point is, of the points evaluated at the top level, the one with the
 largest top-level posterior mean (for deterministic problems: the best top-level
@@ -40,12 +43,14 @@ posterior mean over the box is reported beside it, with its standard deviation.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
 from .acquisition import EI, Acquisition, default_portfolio
+from .defaults import MF_STOP_MIN_TOP_PER_DIM
 from .doe import optimal_lhs
 from .gp import GPSettings
 from .hedge import Hedge
@@ -144,7 +149,8 @@ class MultiFidelityOptimizer:
     ``costs`` per level, cheapest first, in any unit (normalised by the top one;
     ``set_costs`` replaces them, e.g. by measured ones); ``budget`` the total cost
     allowed, in top-level evaluations. ``stop_tolerance`` > 0 turns on the stop rule
-    (``stop_rule``)."""
+    (``stop_rule``), which ends the run only once the top level has
+    ceil(``stop_min_top_per_dim`` d) successful evaluations."""
 
     def __init__(
         self,
@@ -160,11 +166,13 @@ class MultiFidelityOptimizer:
         memory: float = 0.7,
         members: tuple[Acquisition, ...] | None = None,
         stop_tolerance: float = 0.0,
+        stop_min_top_per_dim: float = MF_STOP_MIN_TOP_PER_DIM,
     ):
         self.bounds = np.asarray(bounds, dtype=float)
         self.dim = len(self.bounds)
         self.set_costs(costs)
         self.stop_tolerance = float(stop_tolerance)
+        self.stop_min_top = math.ceil(float(stop_min_top_per_dim) * self.dim - 1e-9)
         self.levels = len(self.costs)
         self.top = self.levels - 1
         self.budget = float(budget)
@@ -431,9 +439,12 @@ class MultiFidelityOptimizer:
         """A level whose largest EI is below ``stop_tolerance`` times its error
         (``level_errors``; no decision while it is unknown) takes no more evaluations:
         a level below the top, for good (the level rule moves up); the top one, the
-        run stops (``stop_reason``)."""
+        run stops (``stop_reason``), but no decision on the top is taken before it has
+        ``stop_min_top`` successful evaluations."""
         errors = self.level_errors()
         live = [lev for lev in range(self.levels) if not self.is_exhausted(lev)]
+        if len(self.data(self.top)[1]) < self.stop_min_top:
+            live = [lev for lev in live if lev != self.top]
         if not any(errors[lev] is not None for lev in live):
             return
         mf = self._fantasy_model()
