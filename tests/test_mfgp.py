@@ -170,6 +170,21 @@ def test_gradients_at_every_level_match_finite_differences(settings):
             assert np.allclose(dsd, fsd, rtol=1e-4, atol=1e-7)
 
 
+def test_gradients_with_rho_fixed_at_one_match_finite_differences():
+    """Two top-level points: rho = 1, the trend variance has the constant alone."""
+    rng = np.random.default_rng(2)
+    x1 = _box(rng, 12)
+    mf = MultiFidelityGP(BOUNDS, 2).fit([x1, x1[:2]], [_f_low(x1), _f_high(x1[:2])], rng)
+    assert mf.rho == [1.0]
+    h = 1e-4 * (BOUNDS[:, 1] - BOUNDS[:, 0])
+    for x0 in _box(rng, 4):
+        _, _, dmu, dsd = mf.predict_with_grad(x0)
+        fmu = _central(lambda v: mf.predict(v[None])[0][0], x0, h)
+        fsd = _central(lambda v: mf.predict(v[None])[1][0], x0, h)
+        assert np.allclose(dmu, fmu, rtol=1e-4, atol=1e-7)
+        assert np.allclose(dsd, fsd, rtol=1e-4, atol=1e-7)
+
+
 @pytest.mark.parametrize("n", [3, 9])
 def test_discrepancy_likelihood_gradient_matches_finite_differences(n):
     rng = np.random.default_rng(5)
