@@ -174,11 +174,15 @@ def test_gradients_with_rho_fixed_at_one_match_finite_differences():
     """Two top-level points: rho = 1, the trend variance has the constant alone."""
     rng = np.random.default_rng(2)
     x1 = _box(rng, 12)
-    mf = MultiFidelityGP(BOUNDS, 2).fit([x1, x1[:2]], [_f_low(x1), _f_high(x1[:2])], rng)
+    hypers = [Hyper((0.4,), 1.0, 1e-5), Hyper((0.6,), 0.5, 1e-3)]
+    ys = [_f_low(x1), _f_high(x1[:2])]
+    mf = MultiFidelityGP(BOUNDS, 2).fit([x1, x1[:2]], ys, rng, hypers=hypers)
     assert mf.rho == [1.0]
     h = 1e-4 * (BOUNDS[:, 1] - BOUNDS[:, 0])
     for x0 in _box(rng, 4):
-        _, _, dmu, dsd = mf.predict_with_grad(x0)
+        _, sd, dmu, dsd = mf.predict_with_grad(x0)
+        tv, dtv = mf.models[1].trend_var_with_grad(x0, mf.predict(x0[None], 0)[0][0], dmu)
+        assert tv > 0.05 * sd**2 and np.max(np.abs(dtv)) > 0.05 * np.max(np.abs(2 * sd * dsd))
         fmu = _central(lambda v: mf.predict(v[None])[0][0], x0, h)
         fsd = _central(lambda v: mf.predict(v[None])[1][0], x0, h)
         assert np.allclose(dmu, fmu, rtol=1e-4, atol=1e-7)
