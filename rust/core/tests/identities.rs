@@ -304,6 +304,50 @@ fn spectral_halves_compose_to_the_solve() {
     assert!(worst < 1e-13);
 }
 
+/// The immersed boundary's correction added in the spectral form from its box
+/// right-hand side (x and y transforms on the box's rows and z-planes only) equals the
+/// same right-hand side scattered into all interior edges and transformed in full, to
+/// round-off, for the stage operators and a box inside the domain or touching a z end.
+#[test]
+fn forward_from_the_box_is_the_forward_of_the_scattered_box() {
+    let grid = random_grid(41, [12, 10, 11]);
+    let ops = Operators::new(&grid);
+    let coefs = [
+        KCoef::implicit_stage(0.02, 0.01, 0.5),
+        KCoef::implicit_stage(0.3, 0.1, 1.0 / 6.0),
+    ];
+    let mut fdm = FdmSolver::new(&ops, FdmParams::default()).unwrap();
+    fdm.prepare(&coefs);
+    let mut work = FdmWorkspace::new(&fdm, 1);
+    let mut worst: f64 = 0.0;
+    for (lo, hi) in [([3, 2, 4], [8, 6, 9]), ([1, 1, 1], [11, 9, 5])] {
+        let el = Layout::box_edges(&CellBox::new(&grid, lo, hi).unwrap());
+        for coef in coefs {
+            let mut rng = Rng(9);
+            let base = rng.vec(ops.edges.len);
+            let rb = rng.vec(el.len);
+            let mut full = vec![0.0; ops.edges.len];
+            ops.edges.gather(&mut full, &el, &rb);
+            for add in [false, true] {
+                let mut a = vec![0.0; ops.edges.len];
+                let mut b = vec![0.0; ops.edges.len];
+                if add {
+                    fdm.forward(coef, &ops.edges, &base, &mut a, false, &mut work)
+                        .unwrap();
+                    b.copy_from_slice(&a);
+                }
+                fdm.forward(coef, &ops.edges, &full, &mut a, add, &mut work)
+                    .unwrap();
+                fdm.forward(coef, &el, &rb, &mut b, add, &mut work).unwrap();
+                let d: Vec<f64> = a.iter().zip(&b).map(|(x, y)| x - y).collect();
+                worst = worst.max(max_abs(&d) / max_abs(&a));
+            }
+        }
+    }
+    println!("forward from the box vs of the scattered box: {worst:.2e}");
+    assert!(worst < 1e-13);
+}
+
 #[test]
 fn restricted_and_batched_solves_match_the_full_solve() {
     let grid = random_grid(31, [12, 10, 11]);

@@ -16,13 +16,17 @@ pub struct ImmersedBoundaryParams {
 }
 
 /// How [`ImmersedBoundary`] solves its per-stage correction `K^-1 R^T b` (`b` on the box
-/// edges, the result on all interior edges). Both are exact; they differ in speed only.
+/// edges, the result on all interior edges). Both are exact (equal to round-off: they
+/// sum the same products in other groupings); they differ in speed only.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum CorrectionSolve {
-    /// Scatter `b` into a full interior-edge vector and use [`FdmSolver::solve`].
-    #[default]
+    /// Scatter `b` into a full interior-edge vector and transform all of it (the x and y
+    /// transforms of every z-plane, most of them zero).
     Full,
-    /// [`FdmSolver::solve_from_box`] on the box layout.
+    /// The forward half of [`FdmSolver::solve_from_box`]: the x and y transforms act on
+    /// the box's rows and z-planes only (a small part of a full transform), then the
+    /// z-lines are solved in full.
+    #[default]
     FromBox,
 }
 
@@ -65,9 +69,11 @@ pub struct ImmersedBoundary {
     last_slip: f64,
     correction_solve: CorrectionSolve,
     /// Interior-edge index of every box edge, and a full right-hand side that is zero
-    /// outside the box (for [`CorrectionSolve::Full`]).
+    /// outside the box (for [`CorrectionSolve::Full`] only: empty otherwise), of
+    /// `n_interior` entries.
     box_to_interior: Vec<usize>,
     full_rhs: Vec<f64>,
+    n_interior: usize,
 }
 
 impl ImmersedBoundary {
@@ -143,11 +149,11 @@ impl ImmersedBoundary {
                 }
             }
         }
-        let correction_solve = CorrectionSolve::default();
         Ok(ImmersedBoundary {
-            correction_solve,
+            correction_solve: CorrectionSolve::FromBox,
             box_to_interior,
-            full_rhs: vec![0.0; ops.edges.len],
+            full_rhs: Vec::new(),
+            n_interior: ops.edges.len,
             interp,
             systems,
             cell_box,
@@ -160,12 +166,18 @@ impl ImmersedBoundary {
             f_step: vec![0.0; n],
             record: Arc::new(Mutex::new(ForceRecord::default())),
             last_slip: 0.0,
-        })
+        }
+        .with_correction_solve(CorrectionSolve::default()))
     }
 
     /// Chooses how the per-stage correction is solved.
     pub fn with_correction_solve(mut self, c: CorrectionSolve) -> Self {
         self.correction_solve = c;
+        let n = match c {
+            CorrectionSolve::Full => self.n_interior,
+            CorrectionSolve::FromBox => 0,
+        };
+        self.full_rhs = vec![0.0; n];
         self
     }
 
