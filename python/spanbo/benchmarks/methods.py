@@ -5,7 +5,8 @@ evaluate)``: ``bounds`` (d, 2), the initial design ``x0`` (n, d) with its observ
 values ``y0`` (n,), already evaluated and handed over as initial points; then
 ``iterations`` calls of ``evaluate(x) -> y``, each at the point the method proposes.
 It may return a dict of extra facts for the run's record (spanbo: how often the hedge
-chose each member).
+chose each member, and the final fit: noise and signal standard deviations in the
+GP's standardised, warped units, length scales on the unit box, the warp's power).
 All values are for minimisation. The peers' libraries are the ``bench`` extra
 (``pip install ".[bench]"``) and are imported only here, inside their adapters.
 
@@ -64,7 +65,17 @@ def run_spanbo(
         p = opt.ask()
         opt.tell(p.id, Evaluation(-evaluate(np.array(p.x))))
         chosen.append(opt.members[p.member].name)
-    return {"preset": method, "members": {m: chosen.count(m) for m in dict.fromkeys(chosen)}}
+    gp = opt.gp()  # the fit to every observation, as the last gain update used it
+    return {
+        "preset": method,
+        "members": {m: chosen.count(m) for m in dict.fromkeys(chosen)},
+        "fit": {
+            "noise": gp.hyper.noise,
+            "signal": gp.hyper.signal,
+            "length": list(gp.hyper.length),
+            "warp_lambda": None if gp.warp is None else gp.warp.lam,
+        },
+    }
 
 
 def run_spanbo_seed(bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate) -> dict:
