@@ -143,7 +143,7 @@ def test_the_study_s_problems_default_to_the_seed_method_which_owns_the_defaults
     assert (seed["priors"], seed["warp"]) == (False, "none")  # maximum likelihood, raw y
     assert set(seed) == {
         *("kernel", "ard", "prior_mean", "restarts", "noise", "margin_units", "eta", "memory"),
-        *("priors", "warp"),
+        *("priors", "warp", "noise_prior"),
     }
     for kind in ("plate", "branin", "hartmann3", "hartmann6"):
         assert from_dict({"objective": {"kind": kind}}).optimizer.method == "seed"
@@ -189,6 +189,19 @@ def test_an_unknown_warp_is_refused_naming_the_key():
         "optimizer.warp: must be 'none' or 'yeo-johnson'"
     )
     assert _err({"optimizer": {"priors": "yes"}}).startswith("optimizer.priors:")
+    assert _err({"optimizer": {"noise_prior": "flat"}}).startswith(
+        "optimizer.noise_prior: must be 'low' or 'log-uniform'"
+    )
+
+
+def test_a_run_made_before_the_noise_prior_key_resumes_with_its_default():
+    old = from_dict(_command()).to_dict()
+    del old["optimizer"]["noise_prior"]
+    assert incompatibilities(old, from_dict(_command()).to_dict()) == []
+    flat = from_dict(_command(optimizer={"noise_prior": "log-uniform"}))
+    assert flat.optimizer.gp_settings().noise_prior == "log-uniform"
+    diff = incompatibilities(old, flat.to_dict())
+    assert diff == ["optimizer.noise_prior (None -> 'log-uniform')"]
 
 
 def test_a_preset_fills_only_the_keys_a_config_leaves_out(monkeypatch):

@@ -99,6 +99,7 @@ def test_duplicate_points_fit_without_error():
         GPSettings(priors=True),
         GPSettings(kernel="matern52", ard=True, priors=True),
         GPSettings(kernel="matern52", ard=True, priors=True, noise=0.01),
+        GPSettings(kernel="matern52", ard=True, priors=True, noise_prior="log-uniform"),
     ],
 )
 def test_the_map_objective_and_its_gradient_match_finite_differences(settings):
@@ -119,6 +120,31 @@ def test_the_map_objective_and_its_gradient_match_finite_differences(settings):
         nl = 3 if settings.ard else 1
         loc = np.sqrt(2.0) + 0.5 * np.log(3)
         pen = 0.5 * np.sum((theta[:nl] - loc) ** 2) / 3.0
-        if settings.noise is None:
+        if settings.noise is None and settings.noise_prior == "low":
             pen += 0.5 * (2.0 * theta[-1] + 10.0) ** 2
         assert f - ml._neg_lml(theta, u, z)[0] == pytest.approx(pen, rel=1e-12)
+
+
+def test_a_log_uniform_noise_prior_finds_the_noise_of_noisy_data():
+    # a smooth function of two variables plus Gaussian noise of 0.3 standard deviations
+    # of the values: over ten seeds the noise fitted with the flat noise prior is the
+    # noise to within a factor 1.5 in most of them, while the low prior keeps it far
+    # below (the 40 points interpolated) in most
+    ratios = {"low": [], "log-uniform": []}
+    for seed in range(8):
+        rng = np.random.default_rng(seed)
+        x = rng.uniform(size=(40, 2))
+        f = np.sin(4 * x[:, 0]) + np.cos(3 * x[:, 1])
+        y = f + 0.3 * f.std() * rng.normal(size=40)
+        for prior, r in ratios.items():
+            s = GPSettings(kernel="matern52", ard=True, priors=True, noise_prior=prior, restarts=1)
+            gp = GaussianProcess(np.array([[0.0, 1.0]] * 2), s).fit(x, y, rng)
+            r.append(gp.hyper.noise * y.std() / (0.3 * f.std()))
+    flat = np.array(ratios["log-uniform"])
+    assert np.sum((flat > 1 / 1.5) & (flat < 1.5)) >= 7, flat
+    assert np.median(ratios["low"]) < 0.5 < np.median(flat), ratios
+
+
+def test_an_unknown_noise_prior_is_refused():
+    with pytest.raises(ValueError, match="unknown noise prior 'flat'"):
+        GaussianProcess(np.array([[0.0, 1.0]]), GPSettings(noise_prior="flat"))

@@ -37,7 +37,7 @@ from .defaults import (
 )
 from .exits import ConfigError
 from .flowpicture import missing_library
-from .gp import GPSettings
+from .gp import NOISE_PRIORS, GPSettings
 from .history import is_reserved
 from .mf_loop import design_cost
 from .objectives import ANALYTIC, MULTI_FIDELITY
@@ -158,6 +158,7 @@ class OptimizerConfig:
     noise: float = _SEED["noise"]  # fixed noise std (standardised units); 0 = fitted
     priors: bool = _SEED["priors"]  # MAP with the GP's priors instead of ML-II
     warp: str = _SEED["warp"]  # output warp before standardisation: none or yeo-johnson
+    noise_prior: str = _SEED["noise_prior"]  # under priors: low or log-uniform
     margin_units: str = _SEED["margin_units"]
     eta: float = _SEED["eta"]
     memory: float = _SEED["memory"]
@@ -178,6 +179,7 @@ class OptimizerConfig:
             noise=self.noise or None,
             priors=self.priors,
             warp=self.warp,
+            noise_prior=self.noise_prior,
         )
 
     def max_settings(self) -> MaximiserSettings:
@@ -198,6 +200,11 @@ class OptimizerConfig:
         _check(self.prior_mean in ("data", "ml"), f"{p}.prior_mean", "must be 'data' or 'ml'")
         _check(0 <= self.restarts <= 100, f"{p}.restarts", "must be in [0, 100]")
         _check(self.warp in ("none", "yeo-johnson"), f"{p}.warp", "must be 'none' or 'yeo-johnson'")
+        _check(
+            self.noise_prior in NOISE_PRIORS,
+            f"{p}.noise_prior",
+            "must be " + " or ".join(repr(v) for v in NOISE_PRIORS),
+        )
         _check(
             0 <= self.noise <= MAX_NOISE,
             f"{p}.noise",

@@ -50,6 +50,9 @@ LENGTH_PRIOR_SCALE = float(np.sqrt(3.0))
 NOISE_PRIOR_LOC = -10.0
 NOISE_PRIOR_SCALE = 1.0
 WARPS = ("none", "yeo-johnson")
+# the noise prior under ``priors``: "low", the log-normal above; "log-uniform", flat in
+# log sigma_n over NOISE_BOUNDS (the noise by maximum likelihood, the length scales MAP)
+NOISE_PRIORS = ("low", "log-uniform")
 
 
 @dataclass(frozen=True)
@@ -65,6 +68,7 @@ class GPSettings:
     noise: float | None = None  # fixed noise standard deviation in scaled units; None = fitted
     priors: bool = False  # MAP with the priors above instead of ML-II
     warp: str = "none"  # output warp: "none" or "yeo-johnson"
+    noise_prior: str = "low"  # under priors: "low" or "log-uniform" (NOISE_PRIORS)
 
 
 def _kernel(kind: str, r2: np.ndarray, sf2: float) -> np.ndarray:
@@ -126,6 +130,8 @@ class GaussianProcess:
             raise ValueError(f"unknown kernel {self.settings.kernel!r}")
         if self.settings.warp not in WARPS:
             raise ValueError(f"unknown warp {self.settings.warp!r}")
+        if self.settings.noise_prior not in NOISE_PRIORS:
+            raise ValueError(f"unknown noise prior {self.settings.noise_prior!r}")
         self.dim = len(self.bounds)
         self.hyper: Hyper | None = None
 
@@ -194,7 +200,7 @@ class GaussianProcess:
         dl = (t[:nl] - loc) / LENGTH_PRIOR_SCALE**2
         pen = 0.5 * float(np.sum((t[:nl] - loc) ** 2)) / LENGTH_PRIOR_SCALE**2
         grad[:nl] = dl
-        if self.settings.noise is None:
+        if self.settings.noise is None and self.settings.noise_prior == "low":
             e = 2.0 * t[nl + 1] - NOISE_PRIOR_LOC  # log sn^2 - loc
             pen += 0.5 * e * e / NOISE_PRIOR_SCALE**2
             grad[nl + 1] = 2.0 * e / NOISE_PRIOR_SCALE**2

@@ -13,7 +13,9 @@ All values are for minimisation. The peers' libraries are the ``bench`` extra
 - ``spanbo``: the project's optimiser (loop.py) with the preset a user's objective
   gets by default (``method = "robust"``, as ``spanbo.minimize`` runs a Python
   function); ``spanbo-seed``: with the study's preset (``method = "seed"``, as
-  ``spanbo test-function`` runs its problems). It maximises, so it is told -y.
+  ``spanbo test-function`` runs its problems); ``spanbo-log-uniform``: ``robust``
+  with ``noise_prior = "log-uniform"`` (the noise by maximum likelihood, the length
+  scales MAP). It maximises, so it is told -y.
 - ``skopt``: scikit-optimize ``gp_minimize(acq_func="gp_hedge", x0, y0,
   n_initial_points=0)``, its defaults otherwise.
 - ``bayes_opt``: bayesian-optimization's ``GPHedge`` over the nine members of
@@ -44,15 +46,24 @@ Evaluate = Callable[[np.ndarray], float]
 
 
 def run_spanbo(
-    bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate, method: str | None = None
+    bounds,
+    x0,
+    y0,
+    iterations: int,
+    seed: int,
+    evaluate: Evaluate,
+    method: str | None = None,
+    variant: dict | None = None,
 ) -> dict:
-    """``method``: the preset (default: the one a user's objective gets)."""
+    """``method``: the preset (default: the one a user's objective gets); ``variant``:
+    optimizer keys set over the preset's, as a configuration sets them."""
     method = method or method_for("python")
+    keys = {**PRESETS[method], **(variant or {})}
     cfg = Config(
         seed=seed,
         variables=tuple((f"x{i + 1}", float(lo), float(hi)) for i, (lo, hi) in enumerate(bounds)),
         design=DesignConfig(initial=len(x0)),
-        optimizer=OptimizerConfig(method=method, iterations=iterations, **PRESETS[method]),
+        optimizer=OptimizerConfig(method=method, iterations=iterations, **keys),
     )
     opt = Optimizer(cfg)
     if not np.array_equal(np.array(opt.s.initial), x0):
@@ -68,6 +79,7 @@ def run_spanbo(
     gp = opt.gp()  # the fit to every observation, as the last gain update used it
     return {
         "preset": method,
+        **({"variant": variant} if variant else {}),
         "members": {m: chosen.count(m) for m in dict.fromkeys(chosen)},
         "fit": {
             "noise": gp.hyper.noise,
@@ -80,6 +92,11 @@ def run_spanbo(
 
 def run_spanbo_seed(bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate) -> dict:
     return run_spanbo(bounds, x0, y0, iterations, seed, evaluate, method="seed")
+
+
+def run_spanbo_log_uniform(bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate) -> dict:
+    variant = {"noise_prior": "log-uniform"}
+    return run_spanbo(bounds, x0, y0, iterations, seed, evaluate, variant=variant)
 
 
 def run_skopt(bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate) -> None:
@@ -196,6 +213,7 @@ def run_optuna(bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate) -
 METHODS: dict[str, Callable] = {
     "spanbo": run_spanbo,
     "spanbo-seed": run_spanbo_seed,
+    "spanbo-log-uniform": run_spanbo_log_uniform,
     "skopt": run_skopt,
     "bayes_opt": run_bayes_opt,
     "botorch": run_botorch,
@@ -207,6 +225,7 @@ METHODS: dict[str, Callable] = {
 PACKAGES = {
     "spanbo": None,
     "spanbo-seed": None,
+    "spanbo-log-uniform": None,
     "skopt": ("skopt", "scikit-optimize"),
     "bayes_opt": ("bayes_opt", "bayesian-optimization"),
     "botorch": ("botorch", "botorch"),
