@@ -207,7 +207,7 @@ def test_the_suite_runs_spanbo_with_the_default_preset_and_with_the_seed_one():
     p = PROBLEMS["six-hump-camel"]
     x0, y0, _ = suite.initial_design("six-hump-camel", 0, 6)
     seen = {}
-    for name in ("spanbo", "spanbo-seed"):
+    for name in ("spanbo", "spanbo-seed", "spanbo-log-uniform"):
         xs = []
 
         def evaluate(x, xs=xs):
@@ -215,10 +215,13 @@ def test_the_suite_runs_spanbo_with_the_default_preset_and_with_the_seed_one():
             return p.value(np.array(x))
 
         info = METHODS[name](p.bounds, x0, y0, 1, 0, evaluate)
-        seen[name] = (info["preset"], xs[0])
-    assert seen["spanbo"][0] == "robust" and seen["spanbo-seed"][0] == "seed"
-    # each is the project's optimiser with that preset, as a configuration names it
-    for name, (preset, x) in seen.items():
+        seen[name] = (info["preset"], info.get("variant", {}), xs[0])
+        assert set(info["fit"]) == {"noise", "signal", "length", "warp_lambda"}
+    assert seen["spanbo"][:2] == ("robust", {}) and seen["spanbo-seed"][:2] == ("seed", {})
+    assert seen["spanbo-log-uniform"][:2] == ("robust", {"noise_prior": "log-uniform"})
+    # each is the project's optimiser with that preset (and keys), as a configuration
+    # names it
+    for name, (preset, variant, x) in seen.items():
         cfg = from_dict(
             {
                 "objective": {"kind": "command", "command": "true {x1} {x2}"},
@@ -226,7 +229,7 @@ def test_the_suite_runs_spanbo_with_the_default_preset_and_with_the_seed_one():
                     f"x{i + 1}": [float(lo), float(hi)] for i, (lo, hi) in enumerate(p.bounds)
                 },
                 "design": {"initial": 6},
-                "optimizer": {"method": preset, "iterations": 1},
+                "optimizer": {"method": preset, "iterations": 1, **variant},
             }
         )
         opt = Optimizer(cfg)
@@ -234,4 +237,4 @@ def test_the_suite_runs_spanbo_with_the_default_preset_and_with_the_seed_one():
             q = opt.ask()
             opt.tell(q.id, Evaluation(-float(y)))
         assert np.array_equal(opt.ask().x, x), name
-    assert not np.array_equal(seen["spanbo"][1], seen["spanbo-seed"][1])
+    assert not np.array_equal(seen["spanbo"][2], seen["spanbo-seed"][2])
