@@ -188,6 +188,7 @@ def test_a_tiny_run_of_spanbo_through_the_runner(tmp_path, capsys):
         # the best of the design and two more points: no worse than the design's best,
         # and no better than the global minimum
         assert -1e-12 <= r["regret"] <= r["design_regret"]
+        assert 0 < r["cpu_s"] and 0 < r["wall_s"]
         assert r["regret"] == pytest.approx(PROBLEMS["branin"].regret(np.array(r["best_x"])))
     capsys.readouterr()
     assert suite.main(argv) == 0  # resumed: nothing left to do

@@ -73,7 +73,8 @@ def initial_design(name: str, seed: int, initial: int = INITIAL):
 
 def run_one(name: str, method: str, seed: int, initial: int = INITIAL, iterations=None) -> dict:
     """One run of ``method`` on function ``name`` from seed ``seed``'s design: the record
-    of its result (regret, best point, evaluations, wall time, library version)."""
+    of its result (regret, best point, evaluations, wall and CPU time of the process,
+    library version)."""
     p = PROBLEMS[name]
     iterations = iterations_for(p.dim) if iterations is None else iterations
     x0, y0, rng = initial_design(name, seed, initial)
@@ -91,9 +92,9 @@ def run_one(name: str, method: str, seed: int, initial: int = INITIAL, iteration
         ys.append(y)
         return y
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     info = METHODS[method](p.bounds, x0, y0, iterations, seed, evaluate) or {}
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     if len(ys) != initial + iterations:
         raise RuntimeError(f"{method} made {len(ys) - initial} of {iterations} evaluations")
     i = int(np.argmin(ys))
@@ -109,6 +110,7 @@ def run_one(name: str, method: str, seed: int, initial: int = INITIAL, iteration
         "best_x": [float(v) for v in xs[i]],
         "design_regret": p.regret(x0[int(np.argmin(y0))]),
         "wall_s": wall,
+        "cpu_s": cpu,
         "version": _version(method),
         "finished": datetime.now(UTC).isoformat(timespec="seconds"),
         **info,
