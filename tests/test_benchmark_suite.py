@@ -146,6 +146,13 @@ def test_tasks_skip_the_runs_already_recorded_and_take_each_functions_budget():
     assert ("hartmann3", "skopt", 1, 20, 30) in t and len(t) == 7
 
 
+def test_the_default_methods_are_the_presets_and_the_peers_without_the_variants():
+    a = suite._parser().parse_args([])
+    assert a.methods == ["spanbo", "spanbo-seed", "skopt", "bayes_opt", "botorch", "optuna"]
+    a = suite._parser().parse_args(["--methods", "spanbo-log-uniform"])
+    assert a.methods == ["spanbo-log-uniform"]
+
+
 def test_seeds_and_ranges():
     assert suite.parse_seeds(["0-19"]) == list(range(20))
     assert suite.parse_seeds(["3", "5", "7-9", "5"]) == [3, 5, 7, 8, 9]

@@ -220,6 +220,9 @@ METHODS: dict[str, Callable] = {
     "optuna": run_optuna,
 }
 
+# variants of a preset, measured when named (``--methods``), not by default
+VARIANTS = ("spanbo-log-uniform",)
+
 # the package each method needs (None: this project), for the version in each record
 # and the check that it is installed before a run starts
 PACKAGES = {

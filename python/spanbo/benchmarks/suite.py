@@ -4,7 +4,8 @@
         [--seeds 0-19] [--initial 20] [--iterations N] [--workers 2]
         [--records FILE [FILE ...]] [--table]
 
-For every function (functions.py), seed and method (methods.py): the function's
+For every function (functions.py), seed and method (methods.py; by default the
+presets and the peers, a variant such as ``spanbo-log-uniform`` when named): the function's
 box, the study's optimal Latin hypercube of ``--initial`` points for that seed
 (doe.py, the design spanbo itself starts from), evaluated once and handed to every
 method as its initial points, then ``--iterations`` proposals of the method (default
@@ -43,7 +44,7 @@ import numpy as np  # noqa: E402
 from .. import __version__  # noqa: E402
 from ..doe import optimal_lhs  # noqa: E402
 from .functions import PROBLEMS  # noqa: E402
-from .methods import METHODS, PACKAGES  # noqa: E402
+from .methods import METHODS, PACKAGES, VARIANTS  # noqa: E402
 
 INITIAL = 20  # the study's design size
 ITERATIONS_2D, ITERATIONS_ND = 15, 30
@@ -259,7 +260,7 @@ class _Parser(argparse.ArgumentParser):
 def _parser() -> argparse.ArgumentParser:
     ap = _Parser(description=__doc__.splitlines()[0])
     ap.add_argument("--functions", nargs="+", default=list(PROBLEMS))
-    ap.add_argument("--methods", nargs="+", default=list(METHODS))
+    ap.add_argument("--methods", nargs="+", default=[m for m in METHODS if m not in VARIANTS])
     ap.add_argument("--seeds", nargs="+", default=[SEEDS])
     ap.add_argument("--initial", type=int, default=INITIAL)
     ap.add_argument("--iterations", type=int, default=None, help="default 15 in 2-D, 30 above")
