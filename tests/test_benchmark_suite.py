@@ -246,3 +246,17 @@ def test_the_suite_runs_spanbo_with_the_default_preset_and_with_the_seed_one():
             opt.tell(q.id, Evaluation(-float(y)))
         assert np.array_equal(opt.ask().x, x), name
     assert not np.array_equal(seen["spanbo"][2], seen["spanbo-seed"][2])
+
+
+def test_the_true_noise_in_warped_units_is_the_noise_times_the_warps_slope():
+    from spanbo.benchmarks import noise_fits
+
+    x, y = noise_fits.observations("branin-noisy", 0, extra=4)
+    assert x.shape == (24, 2) and len(y) == 24
+    x0, y0, _ = suite.initial_design("branin-noisy", 0)
+    assert np.array_equal(x[:20], x0) and np.array_equal(y[:20], -y0)
+    gp = noise_fits.fit("branin-noisy", x, y, 0, "log-uniform")
+    assert gp.settings.noise_prior == "log-uniform" and gp.settings.kernel == "matern52"
+    h = 1e-6
+    slope = (gp.warp.forward(y + h) - gp.warp.forward(y - h)) / (2 * h)
+    assert np.allclose(noise_fits.true_noise(gp, y, 0.5), 0.5 * slope, rtol=1e-5)
