@@ -260,3 +260,5 @@ def test_the_true_noise_in_warped_units_is_the_noise_times_the_warps_slope():
     h = 1e-6
     slope = (gp.warp.forward(y + h) - gp.warp.forward(y - h)) / (2 * h)
     assert np.allclose(noise_fits.true_noise(gp, y, 0.5), 0.5 * slope, rtol=1e-5)
+    x, y = noise_fits.observations("branin-noisy", 0, extra=0)
+    assert np.array_equal(x, x0) and np.array_equal(y, -y0)

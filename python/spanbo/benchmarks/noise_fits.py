@@ -42,6 +42,8 @@ def observations(name: str, seed: int, extra: int | None = None):
     p = PROBLEMS[name]
     extra = (16 if p.dim <= 2 else 32) if extra is None else extra
     x0, y0, rng = initial_design(name, seed)
+    if extra == 0:
+        return x0, -y0
     x1 = qmc.scale(qmc.Sobol(p.dim, seed=seed).random(extra), *p.bounds.T)
     y1 = np.array([p.observe(x, rng) for x in x1])
     return np.vstack([x0, x1]), -np.concatenate([y0, y1])
@@ -68,6 +70,8 @@ def main(argv=None) -> None:
     ap.add_argument("--seeds", nargs="+", default=["0-2"])
     ap.add_argument("--extra", type=int, default=None)
     a = ap.parse_args(argv)
+    if a.extra is not None and a.extra < 0:
+        ap.error(f"--extra: {a.extra} is not >= 0")
     for name in a.functions:
         if name not in PROBLEMS:
             ap.error(f"--functions: unknown function {name!r}")
