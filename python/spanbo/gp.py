@@ -15,7 +15,10 @@ length scale, the prior scaled with the dimension of Hvarfner et al. (2024) that
 BoTorch uses by default, and log sigma^2 ~ N(-10, 1) for the noise variance, whose
 mode (sigma = 0.0067 standard deviations of the observations) suits a deterministic
 objective better than BoTorch's N(-4, 1), which smooths narrow peaks away (L-BFGS-B
-with analytic gradients, several restarts). The Cholesky factor is computed with jitter
+with analytic gradients, several restarts). ``noise_prior = "log-uniform"`` drops the
+noise's prior (flat in log sigma over its bounds), for a noisy objective: under the
+low prior the fitted noise of a noisy one stays at that mode (README, Benchmark
+suite). The Cholesky factor is computed with jitter
 escalation; no matrix is ever inverted.
 
 With an output warp the GP models the warped observations; ``predict`` and
