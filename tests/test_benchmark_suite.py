@@ -146,6 +146,13 @@ def test_tasks_skip_the_runs_already_recorded_and_take_each_functions_budget():
     assert ("hartmann3", "skopt", 1, 20, 30) in t and len(t) == 7
 
 
+def test_the_default_methods_are_the_presets_and_the_peers_without_the_variants():
+    a = suite._parser().parse_args([])
+    assert a.methods == ["spanbo", "spanbo-seed", "skopt", "bayes_opt", "botorch", "optuna"]
+    a = suite._parser().parse_args(["--methods", "spanbo-log-uniform"])
+    assert a.methods == ["spanbo-log-uniform"]
+
+
 def test_seeds_and_ranges():
     assert suite.parse_seeds(["0-19"]) == list(range(20))
     assert suite.parse_seeds(["3", "5", "7-9", "5"]) == [3, 5, 7, 8, 9]
@@ -188,6 +195,7 @@ def test_a_tiny_run_of_spanbo_through_the_runner(tmp_path, capsys):
         # the best of the design and two more points: no worse than the design's best,
         # and no better than the global minimum
         assert -1e-12 <= r["regret"] <= r["design_regret"]
+        assert 0 < r["cpu_s"] and 0 < r["wall_s"]
         assert r["regret"] == pytest.approx(PROBLEMS["branin"].regret(np.array(r["best_x"])))
     capsys.readouterr()
     assert suite.main(argv) == 0  # resumed: nothing left to do
@@ -207,7 +215,7 @@ def test_the_suite_runs_spanbo_with_the_default_preset_and_with_the_seed_one():
     p = PROBLEMS["six-hump-camel"]
     x0, y0, _ = suite.initial_design("six-hump-camel", 0, 6)
     seen = {}
-    for name in ("spanbo", "spanbo-seed"):
+    for name in ("spanbo", "spanbo-seed", "spanbo-log-uniform"):
         xs = []
 
         def evaluate(x, xs=xs):
@@ -215,10 +223,13 @@ def test_the_suite_runs_spanbo_with_the_default_preset_and_with_the_seed_one():
             return p.value(np.array(x))
 
         info = METHODS[name](p.bounds, x0, y0, 1, 0, evaluate)
-        seen[name] = (info["preset"], xs[0])
-    assert seen["spanbo"][0] == "robust" and seen["spanbo-seed"][0] == "seed"
-    # each is the project's optimiser with that preset, as a configuration names it
-    for name, (preset, x) in seen.items():
+        seen[name] = (info["preset"], info.get("variant", {}), xs[0])
+        assert set(info["fit"]) == {"noise", "signal", "length", "warp_lambda"}
+    assert seen["spanbo"][:2] == ("robust", {}) and seen["spanbo-seed"][:2] == ("seed", {})
+    assert seen["spanbo-log-uniform"][:2] == ("robust", {"noise_prior": "log-uniform"})
+    # each is the project's optimiser with that preset (and keys), as a configuration
+    # names it
+    for name, (preset, variant, x) in seen.items():
         cfg = from_dict(
             {
                 "objective": {"kind": "command", "command": "true {x1} {x2}"},
@@ -226,7 +237,7 @@ def test_the_suite_runs_spanbo_with_the_default_preset_and_with_the_seed_one():
                     f"x{i + 1}": [float(lo), float(hi)] for i, (lo, hi) in enumerate(p.bounds)
                 },
                 "design": {"initial": 6},
-                "optimizer": {"method": preset, "iterations": 1},
+                "optimizer": {"method": preset, "iterations": 1, **variant},
             }
         )
         opt = Optimizer(cfg)
@@ -234,4 +245,20 @@ def test_the_suite_runs_spanbo_with_the_default_preset_and_with_the_seed_one():
             q = opt.ask()
             opt.tell(q.id, Evaluation(-float(y)))
         assert np.array_equal(opt.ask().x, x), name
-    assert not np.array_equal(seen["spanbo"][1], seen["spanbo-seed"][1])
+    assert not np.array_equal(seen["spanbo"][2], seen["spanbo-seed"][2])
+
+
+def test_the_true_noise_in_warped_units_is_the_noise_times_the_warps_slope():
+    from spanbo.benchmarks import noise_fits
+
+    x, y = noise_fits.observations("branin-noisy", 0, extra=4)
+    assert x.shape == (24, 2) and len(y) == 24
+    x0, y0, _ = suite.initial_design("branin-noisy", 0)
+    assert np.array_equal(x[:20], x0) and np.array_equal(y[:20], -y0)
+    gp = noise_fits.fit("branin-noisy", x, y, 0, "log-uniform")
+    assert gp.settings.noise_prior == "log-uniform" and gp.settings.kernel == "matern52"
+    h = 1e-6
+    slope = (gp.warp.forward(y + h) - gp.warp.forward(y - h)) / (2 * h)
+    assert np.allclose(noise_fits.true_noise(gp, y, 0.5), 0.5 * slope, rtol=1e-5)
+    x, y = noise_fits.observations("branin-noisy", 0, extra=0)
+    assert np.array_equal(x, x0) and np.array_equal(y, -y0)

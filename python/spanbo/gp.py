@@ -15,7 +15,10 @@ length scale, the prior scaled with the dimension of Hvarfner et al. (2024) that
 BoTorch uses by default, and log sigma^2 ~ N(-10, 1) for the noise variance, whose
 mode (sigma = 0.0067 standard deviations of the observations) suits a deterministic
 objective better than BoTorch's N(-4, 1), which smooths narrow peaks away (L-BFGS-B
-with analytic gradients, several restarts). The Cholesky factor is computed with jitter
+with analytic gradients, several restarts). ``noise_prior = "log-uniform"`` drops the
+noise's prior (flat in log sigma over its bounds), for a noisy objective: under the
+low prior the fitted noise of a noisy one stays at that mode (README, Benchmark
+suite). The Cholesky factor is computed with jitter
 escalation; no matrix is ever inverted.
 
 With an output warp the GP models the warped observations; ``predict`` and
@@ -50,6 +53,9 @@ LENGTH_PRIOR_SCALE = float(np.sqrt(3.0))
 NOISE_PRIOR_LOC = -10.0
 NOISE_PRIOR_SCALE = 1.0
 WARPS = ("none", "yeo-johnson")
+# the noise prior under ``priors``: "low", the log-normal above; "log-uniform", flat in
+# log sigma_n over NOISE_BOUNDS (the noise by maximum likelihood, the length scales MAP)
+NOISE_PRIORS = ("low", "log-uniform")
 
 
 @dataclass(frozen=True)
@@ -65,6 +71,7 @@ class GPSettings:
     noise: float | None = None  # fixed noise standard deviation in scaled units; None = fitted
     priors: bool = False  # MAP with the priors above instead of ML-II
     warp: str = "none"  # output warp: "none" or "yeo-johnson"
+    noise_prior: str = "low"  # under priors: "low" or "log-uniform" (NOISE_PRIORS)
 
 
 def _kernel(kind: str, r2: np.ndarray, sf2: float) -> np.ndarray:
@@ -126,6 +133,8 @@ class GaussianProcess:
             raise ValueError(f"unknown kernel {self.settings.kernel!r}")
         if self.settings.warp not in WARPS:
             raise ValueError(f"unknown warp {self.settings.warp!r}")
+        if self.settings.noise_prior not in NOISE_PRIORS:
+            raise ValueError(f"unknown noise prior {self.settings.noise_prior!r}")
         self.dim = len(self.bounds)
         self.hyper: Hyper | None = None
 
@@ -194,7 +203,7 @@ class GaussianProcess:
         dl = (t[:nl] - loc) / LENGTH_PRIOR_SCALE**2
         pen = 0.5 * float(np.sum((t[:nl] - loc) ** 2)) / LENGTH_PRIOR_SCALE**2
         grad[:nl] = dl
-        if self.settings.noise is None:
+        if self.settings.noise is None and self.settings.noise_prior == "low":
             e = 2.0 * t[nl + 1] - NOISE_PRIOR_LOC  # log sn^2 - loc
             pen += 0.5 * e * e / NOISE_PRIOR_SCALE**2
             grad[nl + 1] = 2.0 * e / NOISE_PRIOR_SCALE**2

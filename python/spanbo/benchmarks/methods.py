@@ -5,14 +5,17 @@ evaluate)``: ``bounds`` (d, 2), the initial design ``x0`` (n, d) with its observ
 values ``y0`` (n,), already evaluated and handed over as initial points; then
 ``iterations`` calls of ``evaluate(x) -> y``, each at the point the method proposes.
 It may return a dict of extra facts for the run's record (spanbo: how often the hedge
-chose each member).
+chose each member, and the final fit: noise and signal standard deviations in the
+GP's standardised, warped units, length scales on the unit box, the warp's power).
 All values are for minimisation. The peers' libraries are the ``bench`` extra
 (``pip install ".[bench]"``) and are imported only here, inside their adapters.
 
 - ``spanbo``: the project's optimiser (loop.py) with the preset a user's objective
   gets by default (``method = "robust"``, as ``spanbo.minimize`` runs a Python
   function); ``spanbo-seed``: with the study's preset (``method = "seed"``, as
-  ``spanbo test-function`` runs its problems). It maximises, so it is told -y.
+  ``spanbo test-function`` runs its problems); ``spanbo-log-uniform``: ``robust``
+  with ``noise_prior = "log-uniform"`` (the noise by maximum likelihood, the length
+  scales MAP). It maximises, so it is told -y.
 - ``skopt``: scikit-optimize ``gp_minimize(acq_func="gp_hedge", x0, y0,
   n_initial_points=0)``, its defaults otherwise.
 - ``bayes_opt``: bayesian-optimization's ``GPHedge`` over the nine members of
@@ -43,15 +46,24 @@ Evaluate = Callable[[np.ndarray], float]
 
 
 def run_spanbo(
-    bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate, method: str | None = None
+    bounds,
+    x0,
+    y0,
+    iterations: int,
+    seed: int,
+    evaluate: Evaluate,
+    method: str | None = None,
+    variant: dict | None = None,
 ) -> dict:
-    """``method``: the preset (default: the one a user's objective gets)."""
+    """``method``: the preset (default: the one a user's objective gets); ``variant``:
+    optimizer keys set over the preset's, as a configuration sets them."""
     method = method or method_for("python")
+    keys = {**PRESETS[method], **(variant or {})}
     cfg = Config(
         seed=seed,
         variables=tuple((f"x{i + 1}", float(lo), float(hi)) for i, (lo, hi) in enumerate(bounds)),
         design=DesignConfig(initial=len(x0)),
-        optimizer=OptimizerConfig(method=method, iterations=iterations, **PRESETS[method]),
+        optimizer=OptimizerConfig(method=method, iterations=iterations, **keys),
     )
     opt = Optimizer(cfg)
     if not np.array_equal(np.array(opt.s.initial), x0):
@@ -64,11 +76,27 @@ def run_spanbo(
         p = opt.ask()
         opt.tell(p.id, Evaluation(-evaluate(np.array(p.x))))
         chosen.append(opt.members[p.member].name)
-    return {"preset": method, "members": {m: chosen.count(m) for m in dict.fromkeys(chosen)}}
+    gp = opt.gp()  # the fit to every observation, as the last gain update used it
+    return {
+        "preset": method,
+        **({"variant": variant} if variant else {}),
+        "members": {m: chosen.count(m) for m in dict.fromkeys(chosen)},
+        "fit": {
+            "noise": gp.hyper.noise,
+            "signal": gp.hyper.signal,
+            "length": list(gp.hyper.length),
+            "warp_lambda": None if gp.warp is None else gp.warp.lam,
+        },
+    }
 
 
 def run_spanbo_seed(bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate) -> dict:
     return run_spanbo(bounds, x0, y0, iterations, seed, evaluate, method="seed")
+
+
+def run_spanbo_log_uniform(bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate) -> dict:
+    variant = {"noise_prior": "log-uniform"}
+    return run_spanbo(bounds, x0, y0, iterations, seed, evaluate, variant=variant)
 
 
 def run_skopt(bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate) -> None:
@@ -185,17 +213,22 @@ def run_optuna(bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate) -
 METHODS: dict[str, Callable] = {
     "spanbo": run_spanbo,
     "spanbo-seed": run_spanbo_seed,
+    "spanbo-log-uniform": run_spanbo_log_uniform,
     "skopt": run_skopt,
     "bayes_opt": run_bayes_opt,
     "botorch": run_botorch,
     "optuna": run_optuna,
 }
 
+# variants of a preset, measured when named (``--methods``), not by default
+VARIANTS = ("spanbo-log-uniform",)
+
 # the package each method needs (None: this project), for the version in each record
 # and the check that it is installed before a run starts
 PACKAGES = {
     "spanbo": None,
     "spanbo-seed": None,
+    "spanbo-log-uniform": None,
     "skopt": ("skopt", "scikit-optimize"),
     "bayes_opt": ("bayes_opt", "bayesian-optimization"),
     "botorch": ("botorch", "botorch"),
