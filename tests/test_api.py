@@ -149,7 +149,7 @@ def test_a_run_directory_is_a_campaigns_that_report_reads_and_a_second_call_resu
     assert p.stderr.startswith("error: objective.kind: 'python' (test_api:")
     # another function is another study: refused, the directory untouched
     before = (d / "history.csv").read_bytes()
-    with pytest.raises(ValueError, match=r"^run_dir: .* changed: objective.function"):
+    with pytest.raises(ValueError, match=r"^run_dir: .* changed: objective.python.function"):
         spanbo.maximize(cosine, COSINE_BOX, n_iter=6, **kw)
     assert (d / "history.csv").read_bytes() == before
 

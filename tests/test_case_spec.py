@@ -9,6 +9,7 @@ import pytest
 
 from spanbo import _solver, cli, defaults
 from spanbo.config import ObjectiveConfig, default_variables, from_dict
+from spanbo.objectives import PlateSettings
 from spanbo.objectives.plate import Plate
 from spanbo.solver import PlateSpec, check_spec
 
@@ -50,7 +51,7 @@ def test_platespec_defaults_are_the_solvers():
 
 
 def test_config_cli_and_objective_defaults_are_the_solvers():
-    o = ObjectiveConfig()
+    o = PlateSettings()
     assert (o.aoa, o.re, o.periods) == tuple(SPEC[n]["default"] for n in ("aoa", "re", "periods"))
     assert o.resolution == SPEC["resolution"]["default"]
     box = (
@@ -87,7 +88,7 @@ def test_a_config_at_the_limits_loads():
             "variables": {"A": [0.0, 4.0], "k": [0.0, 4.0]},
         }
     )
-    assert cfg.objective.aoa == 45.0
+    assert cfg.objective.settings.aoa == 45.0
 
 
 CASE_NAMES = {

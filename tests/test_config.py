@@ -30,7 +30,10 @@ def _err(raw) -> str:
         ({"optimizer": {"ard": 1}}, "optimizer.ard"),
         ({"design": {"initial": 0}}, "design.initial"),
         ({"objective": {"kind": "rosenbrock"}}, "objective.kind"),
-        ({"objective": {"kind": "command"}, "variables": {"A": [0, 1]}}, "objective.command"),
+        (
+            {"objective": {"kind": "command"}, "variables": {"A": [0, 1]}},
+            "objective.command.command",
+        ),
         (
             {"objective": {"kind": "command", "command": "run {B}"}, "variables": {"A": [0, 1]}},
             "objective.command",
@@ -117,7 +120,7 @@ def test_a_newline_in_a_command_and_a_non_ascii_name_round_trip_through_toml(tmp
             "variables": {"α": [0.0, 1.0]},
         }
     )
-    assert "\n" in cfg.objective.command and cfg.names == ("α",)
+    assert "\n" in cfg.objective.settings.command and cfg.names == ("α",)
     p = tmp_path / "config.toml"
     p.write_text(to_toml(cfg), encoding="utf-8")
     assert load(p) == cfg

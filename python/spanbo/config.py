@@ -8,11 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 import re
-import shlex
-import shutil
-import string
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -22,27 +18,14 @@ import numpy as np
 import tomli_w
 
 from .acquisition import DEFAULT_PORTFOLIO, portfolio
-from .defaults import (
-    PLATE_PRIOR_COSTS,
-    PRESETS,
-    RESOLUTION,
-    RESOLUTIONS,
-    SEED_METHOD,
-    design_cover,
-    method_for,
-    plate_bounds,
-    plate_default,
-    rule,
-    within,
-)
-from .exits import ConfigError
+from .defaults import PLATE_PRIOR_COSTS, PRESETS, SEED_METHOD, method_for
+from .exits import ConfigError, require, short
 from .flowpicture import missing_library
 from .gp import GPSettings
 from .history import is_reserved
 from .mf_loop import design_cost
-from .objectives import ANALYTIC, MULTI_FIDELITY
+from .objectives import KINDS, MULTI_FIDELITY
 from .optim import MaximiserSettings
-from .solver import PlateSpec, SpecError, check_spec
 
 _SEED = PRESETS[SEED_METHOD]
 
@@ -61,69 +44,88 @@ MAX_GRID = 1000  # plots.resolution, plots.contrast_grids: points per axis
 MAX_NOISE = 100.0  # optimizer.noise, in standard deviations of the objective
 
 
-def _check(cond: bool, key: str, msg: str) -> None:
-    if not cond:
-        raise ConfigError(f"{key}: {msg}")
+_check = require
 
 
 @dataclass(frozen=True)
 class ObjectiveConfig:
-    """``kind``: cosine, branin, hartmann3, hartmann6, command or plate; or one of the
-    multi-fidelity problems forrester-mf, branin-mf, hartmann3-mf, whose top level
-    alone is then the objective; or python, a Python callable that the Python API
-    (spanbo.Campaign, spanbo.maximize) passes, named by ``function``."""
+    """``[objective]``: ``kind`` names a registered objective (objectives.registry:
+    cosine, branin, hartmann3, hartmann6, command, plate; the multi-fidelity problems
+    forrester-mf, branin-mf, hartmann3-mf, whose top level alone is then the
+    objective; python, a Python callable that the Python API passes), and
+    ``settings`` holds its own table ``[objective.<kind>]`` (the kind's settings
+    class, owned by its module; default: that class's defaults)."""
 
     kind: str = "cosine"
-    # python objective: the callable's module:qualname, for the record and for resume
-    function: str = ""
-    # command objective
-    command: str = ""
-    key: str = "objective"
-    timeout: float = 0.0  # seconds; 0 = none
-    shell: bool = False
-    workdir: str = ""
-    sense: str = "max"
-    # plate objective (the flow solver; defaults and limits are the solver's)
-    resolution: str = RESOLUTION
-    aoa: float = plate_default("aoa")
-    re: float = plate_default("re")
-    periods: int = int(plate_default("periods"))  # 0 = the solver's averaging rule
-    cache_dir: str = ""
+    settings: Any = None
 
-    def validate(self, p: str) -> None:
-        kinds = (
-            "cosine",
-            "branin",
-            "hartmann3",
-            "hartmann6",
-            "command",
-            "plate",
-            *MF_KINDS,
-            "python",
-        )
-        _check(
-            self.kind in kinds,
-            f"{p}.kind",
-            f"unknown objective {self.kind!r} (one of " + ", ".join(kinds) + ")",
-        )
-        if self.kind == "command":
-            _check(bool(self.command.strip()), f"{p}.command", "required for kind = 'command'")
-        if self.kind == "python":
-            _check(bool(self.function), f"{p}.function", "required for kind = 'python'")
-        _check(
-            math.isfinite(self.timeout) and self.timeout >= 0,
-            f"{p}.timeout",
-            "must be >= 0 seconds and finite (0 = none)",
-        )
-        _check(self.sense in ("max", "min"), f"{p}.sense", "must be 'max' or 'min'")
-        _check(
-            self.resolution in RESOLUTIONS,
-            f"{p}.resolution",
-            "must be " + ", ".join(RESOLUTIONS[:-1]) + " or " + RESOLUTIONS[-1],
-        )
-        for name in ("aoa", "re", "periods"):
-            value = getattr(self, name)
-            _check(within(name, value), f"{p}.{name}", f"{rule(name)} (got {value:g})")
+    def __post_init__(self) -> None:
+        if self.settings is None and self.kind in KINDS:
+            object.__setattr__(self, "settings", KINDS[self.kind].settings())
+
+    @property
+    def sense(self) -> str:
+        """ "max", or "min" for a kind whose settings minimise (a command, a function)."""
+        return getattr(self.settings, "sense", "max")
+
+
+def nest_objective(raw: dict[str, Any]) -> tuple[dict[str, Any], str, list[str]]:
+    """The one reader of both forms of ``[objective]``: the table form ``kind = K``
+    plus ``[objective.K]``, and the flat form, whose keys sit in ``[objective]``
+    itself (``kind = "plate"``, ``resolution = "quick"``). Returns the table form
+    ``{"kind": K, K: {...}}``, the key prefix the kind's keys were read under (for
+    messages: ``objective`` for the flat form) and the problems found, each a line
+    ``key: what is wrong`` (a key of no kind, another kind's table or a key of another
+    kind set to other than its default, a key given in both forms). Configurations and
+    run directories written before the kinds had tables of their own hold the flat
+    form with every kind's keys side by side, each at its default unless it is the
+    named kind's: those of the other kinds are dropped."""
+    kind = raw.get("kind", "cosine")
+    spec = KINDS.get(kind) if isinstance(kind, str) else None
+    own = {f.name for f in fields(spec.settings)} if spec else set()
+    # the kind's table; a kind may have a key of its own name (command's command)
+    table = raw.get(kind) if isinstance(kind, str) else None
+    table = table if isinstance(table, dict) else None
+    nested = dict(table) if table is not None else {}
+    problems = []
+    if isinstance(kind, str) and kind in raw and table is None and kind not in own:
+        problems.append(f"objective.{kind}: must be a table")
+    flat = []
+    for k, v in raw.items():
+        if k == "kind" or (k == kind and (table is not None or k not in own)):
+            continue
+        if k in own:
+            if k in nested:
+                problems.append(f"objective.{k[:60]}: given twice, here and in [objective.{kind}]")
+            nested[k] = v
+            flat.append(k)
+            continue
+        if k in KINDS and isinstance(v, dict):
+            problems.append(
+                f"objective.{k[:60]}: the table of objective {k!r}, not of kind = {kind!r}"
+            )
+            continue
+        legacy = [n for n in KINDS if n != kind and k in _fields_of(n)]
+        if legacy and any(v == _fields_of(n)[k] for n in legacy):
+            continue  # another kind's key at its default, as the flat form wrote it
+        if legacy:
+            problems.append(
+                f"objective.{k[:60]}: a key of objective {legacy[0]!r}, not of kind = {kind!r}"
+                + (f" (its keys: {', '.join(sorted(own))})" if own else " (it has no keys)")
+            )
+            continue
+        known = ["kind", *([kind] if own else []), *sorted(own)]
+        problems.append(f"objective.{k[:60]}: unknown key (known: " + ", ".join(known) + ")")
+    out: dict[str, Any] = {"kind": kind}
+    if nested or table is not None:
+        out[kind] = nested
+    prefix = "objective" if flat else f"objective.{kind}"
+    return out, prefix, problems
+
+
+def _fields_of(kind: str) -> dict[str, Any]:
+    """A registered kind's settings keys and their defaults."""
+    return {f.name: f.default for f in fields(KINDS[kind].settings)}
 
 
 @dataclass(frozen=True)
@@ -399,8 +401,13 @@ class Config:
                     d[sec][k] = list(v)
         if math.isinf(d["optimizer"]["target"]):
             del d["optimizer"]["target"]
-        if not d["objective"]["function"]:  # configs of other kinds stay as they were
-            del d["objective"]["function"]
+        # [objective] kind = K and its table [objective.K] (none for a kind without keys)
+        kind = self.objective.kind
+        table = {
+            k: list(v) if isinstance(v, tuple) else v
+            for k, v in d["objective"].pop("settings").items()
+        }
+        d["objective"] = {"kind": kind, **({kind: table} if table else {})}
         if not self.fidelity.on:
             del d["fidelity"]  # a single-fidelity run's files are as they were
         else:
@@ -409,12 +416,12 @@ class Config:
                     d["fidelity"][k] = list(v)
             # keys the levels and the budget replace (refused when given)
             for sec, k in FIDELITY_REPLACES:
-                d[sec].pop(k, None)
+                (d[sec].get(kind, {}) if sec == "objective" else d[sec]).pop(k, None)
         return d
 
 
 SECTIONS = {
-    "objective": ObjectiveConfig,
+    "objective": ObjectiveConfig,  # read by _objective: its kind's table
     "design": DesignConfig,
     "optimizer": OptimizerConfig,
     "executor": ExecutorConfig,
@@ -431,10 +438,7 @@ FIDELITY_REPLACES = (
 )
 
 
-def _short(value: Any) -> str:
-    """``repr`` of a value for a message, at most 60 characters."""
-    r = repr(value)
-    return r if len(r) <= 60 else r[:57] + "..."
+_short = short
 
 
 def _coerce(key: str, value: Any, typ: Any) -> Any:
@@ -514,15 +518,26 @@ def _variables(raw: Any) -> tuple[tuple[str, float, float], ...]:
 
 
 def default_variables(obj: ObjectiveConfig) -> tuple[tuple[str, float, float], ...]:
-    if obj.kind in ANALYTIC:
-        cls = ANALYTIC[obj.kind]
-        return tuple(
-            (n, float(lo), float(hi))
-            for n, (lo, hi) in zip(cls.names, cls.default_bounds, strict=True)
-        )
-    if obj.kind == "plate":
-        return tuple((n, lo, hi) for n, (lo, hi) in zip(("A", "k"), plate_bounds(), strict=True))
-    return ()
+    """The kind's own design variables (none for a command or a function)."""
+    kind = KINDS[obj.kind]
+    return kind.variables(obj.settings) if kind.variables is not None else ()
+
+
+def _objective(raw: Any) -> tuple[ObjectiveConfig, str]:
+    """``[objective]`` in either form (:func:`nest_objective`), validated, and the key
+    prefix of its kind's settings."""
+    _check(isinstance(raw, dict), "objective", "must be a table")
+    kind = _coerce("objective.kind", raw.get("kind", "cosine"), str)
+    _check(
+        kind in KINDS,
+        "objective.kind",
+        f"unknown objective {_short(kind)} (one of " + ", ".join(KINDS) + ")",
+    )
+    nested, prefix, problems = nest_objective(raw)
+    if problems:
+        raise ConfigError(problems[0])
+    settings = _section(KINDS[kind].settings, nested.get(kind, {}), prefix)
+    return ObjectiveConfig(kind, settings), prefix
 
 
 def from_dict(raw: dict[str, Any]) -> Config:
@@ -534,10 +549,11 @@ def from_dict(raw: dict[str, Any]) -> Config:
     if "seed" in raw:
         kw["seed"] = _coerce("seed", raw["seed"], int)
         _check(kw["seed"] >= 0, "seed", "must be >= 0")
+    obj, prefix = _objective(raw.get("objective", {}))
+    kw["objective"] = obj
     for name, cls in SECTIONS.items():
-        if name in raw and name != "optimizer":
+        if name in raw and name not in ("objective", "optimizer"):
             kw[name] = _section(cls, raw[name], name)
-    obj = kw.get("objective", ObjectiveConfig())
     sec = raw.get("optimizer", {})
     fid = kw.get("fidelity", FidelityConfig())
     kw["optimizer"] = _section(
@@ -554,7 +570,8 @@ def from_dict(raw: dict[str, Any]) -> Config:
     else:
         kw["variables"] = default_variables(obj)
     _check(len(kw["variables"]) >= 1, "variables", "at least one design variable is required")
-    if obj.kind in ("cosine", "branin", "hartmann3", "hartmann6", "plate", *MF_KINDS):
+    kind = KINDS[obj.kind]
+    if kind.fixed_variables:
         want = tuple(n for n, _, _ in default_variables(obj))
         got = tuple(n for n, _, _ in kw["variables"])
         _check(
@@ -565,17 +582,11 @@ def from_dict(raw: dict[str, Any]) -> Config:
             + ", got "
             + ", ".join(got),
         )
-    if obj.kind == "command":
-        levels = kw.get("fidelity", FidelityConfig()).levels
-        _check_template(obj.command, kw["variables"], levels)
-        if kw.get("executor", ExecutorConfig()).kind == "local":
-            _check_program(obj, kw["variables"], levels)
     fid = kw.get("fidelity", FidelityConfig())
-    if fid.on:
-        _check_fidelity(raw, obj, fid, kw)
-    if obj.kind == "plate":
-        for level in fid.levels or (obj.resolution,):
-            _check_plate(dataclasses.replace(obj, resolution=level), kw["variables"])
+    if fid.on:  # the levels first: the kind's checks run at each of them
+        _check_fidelity(raw, obj, prefix, fid, kw)
+    local = kw.get("executor", ExecutorConfig()).kind == "local"
+    kind.check(obj.settings, kw["variables"], fid.levels, prefix, local)
     if kw.get("plots", PlotsConfig()).flow_picture:
         _check(obj.kind == "plate", "plots.flow_picture", "only for objective.kind = 'plate'")
 
@@ -584,17 +595,20 @@ def from_dict(raw: dict[str, Any]) -> Config:
     return Config(**kw)
 
 
-def _check_fidelity(raw: dict, obj: ObjectiveConfig, fid: FidelityConfig, kw: dict) -> None:
+def _check_fidelity(
+    raw: dict, obj: ObjectiveConfig, prefix: str, fid: FidelityConfig, kw: dict
+) -> None:
     """[fidelity] against the objective: the plate's levels are its resolutions, an
     analytic problem's its own levels, a command's any names that its ``{fidelity}``
     placeholder receives; the keys the levels replace are not given; the budget holds
     the initial design."""
+    given = nest_objective(raw.get("objective") or {})[0].get(obj.kind, {})
     for sec, k in FIDELITY_REPLACES:
         if sec == "objective" and obj.kind != "plate":
             continue
         _check(
-            k not in (raw.get(sec) or {}),
-            f"{sec}.{k}",
+            k not in (given if sec == "objective" else raw.get(sec) or {}),
+            f"{prefix if sec == 'objective' else sec}.{k}",
             "not used with [fidelity] (set by fidelity.levels"
             + (")" if k == "resolution" else " and fidelity.budget)")
             + "; remove it",
@@ -622,8 +636,8 @@ def _check_fidelity(raw: dict, obj: ObjectiveConfig, fid: FidelityConfig, kw: di
         _check(order == sorted(order), "fidelity.levels", "cheapest first: " + ", ".join(own))
     elif obj.kind == "command":
         _check(
-            "{fidelity}" in obj.command,
-            "objective.command",
+            "{fidelity}" in obj.settings.command,
+            f"{prefix}.command",
             "names no {fidelity} placeholder, which receives the level of fidelity.levels",
         )
         _check(
@@ -666,88 +680,6 @@ def prior_costs(obj: ObjectiveConfig, fid: FidelityConfig) -> tuple[float, ...]:
     return (1.0,) * len(fid.levels)  # pragma: no cover - refused by _check_fidelity
 
 
-def _check_template(command: str, variables, levels=()) -> None:
-    """The command template names only design variables (and ``{fidelity}`` when there
-    are levels) and renders (as the command objective renders it) with every variable
-    at its bounds."""
-    key = "objective.command"
-    try:
-        used = {f for _, f, _, _ in string.Formatter().parse(command) if f is not None}
-    except ValueError as e:
-        raise ConfigError(f"{key}: not a template ({e}; write {{{{ and }}}} for braces)") from None
-    if "fidelity" in used and not levels:
-        raise ConfigError(f"{key}: {{fidelity}} needs the levels of a [fidelity] table")
-    unknown = used - {n for n, _, _ in variables} - ({"fidelity"} if levels else set())
-    _check(
-        not unknown,
-        key,
-        "template names undefined variables: " + ", ".join(sorted(_short(u) for u in unknown)),
-    )
-    extra = {"fidelity": levels[-1]} if levels else {}
-    for i in (1, 2):
-        try:
-            command.format(**{n: repr(float(b[i - 1])) for n, *b in variables}, **extra)
-        except (ValueError, KeyError, IndexError, AttributeError, TypeError) as e:
-            raise ConfigError(
-                f"{key}: cannot fill in the template ({type(e).__name__}: {e})"
-            ) from None
-
-
-def _check_program(obj: ObjectiveConfig, variables, levels=()) -> None:
-    """On this machine (a local executor): ``workdir`` exists, and without a shell the
-    program is found (by path, or on PATH)."""
-    if obj.workdir:
-        _check(Path(obj.workdir).is_dir(), "objective.workdir", f"no directory {obj.workdir!r}")
-    if obj.shell:
-        return
-    try:
-        extra = {"fidelity": levels[-1]} if levels else {}
-        argv = shlex.split(
-            obj.command.format(**{n: repr(float(lo)) for n, lo, _ in variables}, **extra)
-        )
-    except ValueError as e:
-        raise ConfigError(f"objective.command: cannot be split into words ({e})") from None
-    _check(bool(argv), "objective.command", "is empty")
-    prog = argv[0]
-    if os.sep in prog:
-        path = Path(obj.workdir or ".") / prog
-        ok = path.is_file() and os.access(path, os.X_OK)
-    else:
-        ok = shutil.which(prog) is not None
-    _check(ok, "objective.command", f"no program {_short(prog)} (not found or not executable)")
-
-
-def _check_plate(obj: ObjectiveConfig, variables) -> None:
-    """The design box lies within the solver's limits of A and k, and the solver accepts
-    its corners (A and k at both bounds) with this angle of attack, Reynolds number and
-    resolution."""
-    b = {n: (lo, hi) for n, lo, hi in variables}
-    for name in ("A", "k"):
-        lo, hi = b[name]
-        _check(
-            within(name, lo) and within(name, hi),
-            f"variables.{name}",
-            f"[{lo:g}, {hi:g}] leaves the solver's limits: {name} {rule(name)}",
-        )
-    keys = {"A": "variables.A", "k": "variables.k", "aoa": "objective.aoa", "re": "objective.re"}
-    for a in b["A"]:
-        for k in b["k"]:
-            spec = PlateSpec(
-                A=a,
-                k=k,
-                resolution=obj.resolution,
-                aoa=obj.aoa,
-                re=obj.re,
-                periods=obj.periods,
-                **design_cover(b["A"][1], b["k"][1]),
-            )
-            try:
-                check_spec(spec)
-            except SpecError as e:
-                what = f"{e.param} = {e.what}" if e.param else e.what
-                raise ConfigError(f"{keys.get(e.param, 'objective')}: {what}") from None
-
-
 def load(path: str | Path) -> Config:
     """Read and validate a TOML file."""
     path = Path(path)
@@ -788,17 +720,22 @@ RESUMABLE = {
     ("optimizer", "target"),
     ("executor", "*"),
     ("plots", "*"),
-    ("objective", "timeout"),
-    ("objective", "cache_dir"),
+    ("objective.command", "timeout"),
+    ("objective.plate", "cache_dir"),
     ("fidelity", "budget"),
     ("fidelity", "stop_tolerance"),
 }
 
 
 def _default(sec: str, key: str) -> Any:
-    """The default of ``sec.key`` as ``Config.to_dict`` writes it (None if unknown)."""
-    cls = SECTIONS.get(sec)
-    f = {f.name: f for f in fields(cls)}.get(key) if cls else None
+    """The default of ``sec.key`` as ``Config.to_dict`` writes it (None if unknown);
+    ``objective.K``: the table of kind K."""
+    if sec.startswith("objective.") and sec.split(".", 1)[1] in KINDS:
+        found = {f.name: f for f in fields(KINDS[sec.split(".", 1)[1]].settings)}
+        f = found.get(key)
+    else:
+        cls = SECTIONS.get(sec)
+        f = {f.name: f for f in fields(cls)}.get(key) if cls else None
     if f is None or f.default is dataclasses.MISSING:
         return None
     return list(f.default) if isinstance(f.default, tuple) else f.default
@@ -808,10 +745,28 @@ def _default(sec: str, key: str) -> Any:
 ADDED = {("optimizer", "method"): "seed"}
 
 
+def normalised(d: dict[str, Any]) -> dict[str, Any]:
+    """A resolved configuration as stored (config.toml, run.json; in either form of
+    ``[objective]``) with its objective as sections ``objective`` (the kind) and
+    ``objective.<kind>`` (its table), so that the flat form of a run made before the
+    kinds had tables compares equal to the table form of the same configuration."""
+    out = dict(d)
+    obj = d.get("objective")
+    if isinstance(obj, dict):
+        nested = nest_objective(obj)[0]
+        kind = nested["kind"]
+        out["objective"] = {"kind": kind}
+        if isinstance(kind, str):
+            out[f"objective.{kind}"] = nested.get(kind, {})
+    return out
+
+
 def incompatibilities(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
     """Keys whose values differ between a stored and a new resolved config and that
-    define the study (so a run cannot be resumed with them changed). A key of
-    ``ADDED`` missing from the stored one has the value it had before the key existed."""
+    define the study (so a run cannot be resumed with them changed), compared in
+    their normalised form (:func:`normalised`). A key of ``ADDED`` missing from the
+    stored one has the value it had before the key existed."""
+    old, new = normalised(old), normalised(new)
     out = []
     for sec in sorted(set(old) | set(new)):
         a, b = old.get(sec), new.get(sec)

@@ -120,6 +120,8 @@ seed = 0
 
 [objective]
 kind = "plate"
+
+[objective.plate]
 resolution = "quick"
 
 [variables]

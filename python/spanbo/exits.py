@@ -37,3 +37,15 @@ def sigterm_as_exit():
         yield
     finally:
         signal.signal(signal.SIGTERM, old)
+
+
+def short(value) -> str:
+    """``repr`` of a value for a message, at most 60 characters."""
+    r = repr(value)
+    return r if len(r) <= 60 else r[:57] + "..."
+
+
+def require(cond: bool, key: str, msg: str) -> None:
+    """A :class:`ConfigError` ``key: msg`` unless ``cond``."""
+    if not cond:
+        raise ConfigError(f"{key}: {msg}")

@@ -37,10 +37,10 @@ def axes_order(cfg) -> tuple[int, int]:
 def objective_label(cfg) -> str:
     """What the objective is called on axes and colour bars: PF for the plate, the
     program's name for a command, "objective" for the analytic problems."""
-    o = cfg.objective
-    if o.kind == "plate":
+    o = cfg.objective.settings
+    if cfg.objective.kind == "plate":
         return Plate.label
-    if o.kind == "command":
+    if cfg.objective.kind == "command":
         try:
             words = shlex.split(o.command)
         except ValueError:
@@ -53,9 +53,9 @@ def objective_label(cfg) -> str:
 def reference(cfg) -> dict | None:
     """The study's published optimum where the run is the study's case (the plate at
     its angle of attack and Reynolds number, over A and k), else None."""
-    o = cfg.objective
-    if o.kind != "plate" or set(cfg.names) != {"A", "k"}:
+    if cfg.objective.kind != "plate" or set(cfg.names) != {"A", "k"}:
         return None
+    o = cfg.objective.settings
     ref = Plate.reference
     return ref if (o.aoa, o.re) == (ref["aoa"], ref["re"]) else None
 

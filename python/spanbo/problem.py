@@ -15,10 +15,11 @@ import math
 import numbers
 from collections.abc import Mapping, Sequence
 
-from .config import MF_KINDS, Config, ConfigError, from_dict
+from .config import Config, ConfigError, from_dict
 from .executors import preflight
 from .objectives.base import Objective
 from .objectives.function import Function, describe
+from .objectives.registry import KINDS
 
 # configuration keys -> the arguments that set them
 ARGUMENTS = {
@@ -27,11 +28,24 @@ ARGUMENTS = {
     "optimizer.iterations": "n_iter",
     "executor.workers": "workers",
     "objective.sense": "minimize",
+    "objective.python.sense": "minimize",
+    "objective.command.sense": "minimize",
 }
 
 
 def _registered() -> tuple[str, ...]:
-    return ("cosine", "branin", "hartmann3", "hartmann6", "plate", "command", *MF_KINDS)
+    """The registered objectives a campaign can name (not "python": a callable)."""
+    return tuple(k for k in KINDS if k != "python")
+
+
+def _set(raw: dict, kind: str | None = None, **keys) -> None:
+    """Set ``objective.kind`` and keys of its table ``[objective.<kind>]``."""
+    obj = raw["objective"]
+    if kind is not None:
+        obj["kind"] = kind
+    name = obj.get("kind", "cosine")
+    table = obj.get(name)
+    obj[name] = {**(table if isinstance(table, Mapping) else {}), **keys}
 
 
 def _is_int(v) -> bool:
@@ -130,7 +144,7 @@ def configure(
     # the objective
     func = None
     if objective is None:  # ask/tell: the caller evaluates
-        raw["objective"].update(kind="python", function="(ask/tell)")
+        _set(raw, kind="python", function="(ask/tell)")
         if bounds is None and "variables" not in raw:
             raise TypeError("bounds: required (a dict of name -> (low, high))")
     elif isinstance(objective, str):
@@ -143,7 +157,7 @@ def configure(
         raw["objective"]["kind"] = objective
     elif callable(objective):
         func = objective
-        raw["objective"].update(kind="python", function=describe(func)[:200])
+        _set(raw, kind="python", function=describe(func)[:200])
         if bounds is None and getattr(func, "names", None):
             defaults = getattr(func, "default_bounds", ())
             if len(defaults) == len(func.names):
@@ -187,7 +201,7 @@ def configure(
                 f"minimize: objective {raw['objective'].get('kind')!r} is a maximisation "
                 "problem; minimize is for a callable or a command"
             )
-        raw["objective"]["sense"] = "min"
+        _set(raw, sense="min")
     try:
         cfg = from_dict(raw)
     except ConfigError as e:

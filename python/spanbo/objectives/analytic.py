@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .base import Evaluation, Objective
+from .registry import Build, Kind, NoSettings, register
 
 
 class _Analytic(Objective):
@@ -221,3 +222,24 @@ ANALYTIC = {
     "hartmann6": Hartmann6,
     **MULTI_FIDELITY,
 }
+
+
+def _register(name: str) -> None:
+    cls = ANALYTIC[name]
+
+    def build(settings: NoSettings, b: Build) -> Objective:
+        if b.level is not None and name in MULTI_FIDELITY:
+            return AnalyticLevel(name, b.level)
+        return cls()
+
+    def variables(settings: NoSettings):
+        return tuple(
+            (n, float(lo), float(hi))
+            for n, (lo, hi) in zip(cls.names, cls.default_bounds, strict=True)
+        )
+
+    register(Kind(name, NoSettings, build, variables=variables, fixed_variables=True))
+
+
+for _name in ANALYTIC:
+    _register(_name)

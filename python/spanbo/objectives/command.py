@@ -14,14 +14,44 @@ import json
 import math
 import os
 import shlex
+import shutil
+import string
 import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
+from ..exits import ConfigError, require, short
 from ..threads import limit_threads
 from .base import Evaluation, Objective
+from .registry import Build, Kind, register
+
+
+@dataclass(frozen=True)
+class CommandSettings:
+    """``[objective.command]``: the program and how its result is read. ``timeout``:
+    seconds, 0 = none; ``shell``: run the command through /bin/sh instead of
+    splitting it into words; ``sense``: "max" or "min" (the history holds the value
+    maximised)."""
+
+    command: str = ""
+    key: str = "objective"
+    timeout: float = 0.0
+    shell: bool = False
+    workdir: str = ""
+    sense: str = "max"
+
+    def validate(self, key: str) -> None:
+        require(bool(self.command.strip()), f"{key}.command", "required for kind = 'command'")
+        require(
+            math.isfinite(self.timeout) and self.timeout >= 0,
+            f"{key}.timeout",
+            "must be >= 0 seconds and finite (0 = none)",
+        )
+        require(self.sense in ("max", "min"), f"{key}.sense", "must be 'max' or 'min'")
+
 
 _SUPERVISE = str(Path(__file__).with_name("supervise.py"))
 
@@ -146,3 +176,76 @@ class Command(Objective):
             return Evaluation.failed(f"objective is not finite: {value}")
         info.pop(self.key, None)
         return Evaluation(self.sign * value, info=info)
+
+
+def _build(o: CommandSettings, b: Build) -> Command:
+    return Command(
+        o.command,
+        b.names,
+        b.bounds,
+        key=o.key,
+        timeout=o.timeout or None,
+        shell=o.shell,
+        workdir=o.workdir or None,
+        sense=o.sense,
+        fields=None if b.level is None else {"fidelity": b.level},
+    )
+
+
+def check_template(command: str, variables, levels, key: str) -> None:
+    """The command template names only design variables (and ``{fidelity}`` when there
+    are levels) and renders (as :meth:`Command.render` does) with every variable at
+    its bounds."""
+    try:
+        used = {f for _, f, _, _ in string.Formatter().parse(command) if f is not None}
+    except ValueError as e:
+        raise ConfigError(f"{key}: not a template ({e}; write {{{{ and }}}} for braces)") from None
+    if "fidelity" in used and not levels:
+        raise ConfigError(f"{key}: {{fidelity}} needs the levels of a [fidelity] table")
+    unknown = used - {n for n, _, _ in variables} - ({"fidelity"} if levels else set())
+    require(
+        not unknown,
+        key,
+        "template names undefined variables: " + ", ".join(sorted(short(u) for u in unknown)),
+    )
+    extra = {"fidelity": levels[-1]} if levels else {}
+    for i in (1, 2):
+        try:
+            command.format(**{n: repr(float(b[i - 1])) for n, *b in variables}, **extra)
+        except (ValueError, KeyError, IndexError, AttributeError, TypeError) as e:
+            raise ConfigError(
+                f"{key}: cannot fill in the template ({type(e).__name__}: {e})"
+            ) from None
+
+
+def check_program(o: CommandSettings, variables, levels, key: str) -> None:
+    """On this machine (a local executor): ``workdir`` exists, and without a shell the
+    program is found (by path, or on PATH)."""
+    if o.workdir:
+        require(Path(o.workdir).is_dir(), f"{key}.workdir", f"no directory {o.workdir!r}")
+    if o.shell:
+        return
+    try:
+        extra = {"fidelity": levels[-1]} if levels else {}
+        argv = shlex.split(
+            o.command.format(**{n: repr(float(lo)) for n, lo, _ in variables}, **extra)
+        )
+    except ValueError as e:
+        raise ConfigError(f"{key}.command: cannot be split into words ({e})") from None
+    require(bool(argv), f"{key}.command", "is empty")
+    prog = argv[0]
+    if os.sep in prog:
+        path = Path(o.workdir or ".") / prog
+        ok = path.is_file() and os.access(path, os.X_OK)
+    else:
+        ok = shutil.which(prog) is not None
+    require(ok, f"{key}.command", f"no program {short(prog)} (not found or not executable)")
+
+
+def _check(o: CommandSettings, variables, levels, key: str, local: bool) -> None:
+    check_template(o.command, variables, levels, f"{key}.command")
+    if local:
+        check_program(o, variables, levels, key)
+
+
+register(Kind("command", CommandSettings, _build, check=_check))

@@ -15,10 +15,13 @@ import math
 import numbers
 import pickle
 import traceback
+from dataclasses import dataclass
 
 import numpy as np
 
+from ..exits import ConfigError, require
 from .base import Evaluation, Objective
+from .registry import Build, Kind, register
 
 KEYWORDS, MAPPING, SEQUENCE = "keywords", "dict", "list"
 
@@ -149,3 +152,27 @@ class Function(Objective):
         if not math.isfinite(value):
             return Evaluation.failed(f"objective is not finite: {value}")
         return Evaluation(self.sign * value, info=info)
+
+
+@dataclass(frozen=True)
+class FunctionSettings:
+    """``[objective.python]``: a Python function's campaign, which only Python can
+    start (spanbo.Campaign, spanbo.maximize pass the function): ``function`` records
+    its ``module:name``, for the record and for resume; ``sense``: "max" or "min"."""
+
+    function: str = ""
+    sense: str = "max"
+
+    def validate(self, key: str) -> None:
+        require(bool(self.function), f"{key}.function", "required for kind = 'python'")
+        require(self.sense in ("max", "min"), f"{key}.sense", "must be 'max' or 'min'")
+
+
+def _build(o: FunctionSettings, b: Build) -> Objective:
+    raise ConfigError(
+        f"objective.kind: 'python' ({o.function}): a campaign of a Python function "
+        "runs from Python, which passes the function (spanbo.Campaign, spanbo.maximize)"
+    )
+
+
+register(Kind("python", FunctionSettings, _build))

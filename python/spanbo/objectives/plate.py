@@ -3,16 +3,50 @@ from one run of spanbo's flow solver."""
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
-from dataclasses import asdict
+from dataclasses import asdict, dataclass
 
 from .. import solver
 from .._solver import SolverError
-from ..defaults import design_cover, plate_bounds
-from ..exits import sigterm_as_exit
+from ..defaults import (
+    RESOLUTION,
+    RESOLUTIONS,
+    design_cover,
+    plate_bounds,
+    plate_default,
+    rule,
+    within,
+)
+from ..exits import ConfigError, require, sigterm_as_exit
 from ..threads import limit_threads
 from .base import Evaluation, Objective
+from .registry import Build, Kind, register
+
+
+@dataclass(frozen=True)
+class PlateSettings:
+    """``[objective.plate]``: the flow case besides the design point. Defaults and
+    limits are the solver's (rust/core/src/case.rs, through ``spanbo.defaults``);
+    ``periods = 0``: the solver's averaging rule; ``cache_dir`` empty: the run
+    directory's ``ib-cache/``."""
+
+    resolution: str = RESOLUTION
+    aoa: float = plate_default("aoa")
+    re: float = plate_default("re")
+    periods: int = int(plate_default("periods"))
+    cache_dir: str = ""
+
+    def validate(self, key: str) -> None:
+        require(
+            self.resolution in RESOLUTIONS,
+            f"{key}.resolution",
+            "must be " + ", ".join(RESOLUTIONS[:-1]) + " or " + RESOLUTIONS[-1],
+        )
+        for name in ("aoa", "re", "periods"):
+            value = getattr(self, name)
+            require(within(name, value), f"{key}.{name}", f"{rule(name)} (got {value:g})")
 
 
 class Plate(Objective):
@@ -62,8 +96,12 @@ class Plate(Objective):
         self.case = {k: v for k, v in case.items() if v is not None}
 
     @classmethod
-    def from_config(
-        cls, o, bounds=None, cache_dir: str | None = None, checkpoint_dir: str | None = None
+    def from_settings(
+        cls,
+        o: PlateSettings,
+        bounds=None,
+        cache_dir: str | None = None,
+        checkpoint_dir: str | None = None,
     ) -> Plate:
         return cls(
             o.resolution,
@@ -116,3 +154,63 @@ class Plate(Objective):
                 f"power factor undefined: {res.summary.get('pf_undefined')}", **info
             )
         return Evaluation(float(res.pf), info=info)
+
+
+def _build(o: PlateSettings, b: Build) -> Plate:
+    """The plate of a campaign: the force systems cached and the evaluations in flight
+    checkpointed in the run directory; a level of ``[fidelity]`` is a resolution."""
+    run = b.run_dir.resolve() if b.run_dir is not None else None
+    return Plate.from_settings(
+        o if b.level is None else dataclasses.replace(o, resolution=b.level),
+        b.bounds,
+        str(run / "ib-cache") if run else None,
+        str(run / "checkpoints") if run else None,
+    )
+
+
+def _variables(o: PlateSettings):
+    return tuple((n, lo, hi) for n, (lo, hi) in zip(Plate.names, plate_bounds(), strict=True))
+
+
+def _check(o: PlateSettings, variables, levels, key: str, local: bool) -> None:
+    """The design box lies within the solver's limits of A and k, and the solver accepts
+    its corners (A and k at both bounds) with this angle of attack, Reynolds number and
+    each resolution the campaign runs."""
+    b = {n: (lo, hi) for n, lo, hi in variables}
+    for name in ("A", "k"):
+        lo, hi = b[name]
+        require(
+            within(name, lo) and within(name, hi),
+            f"variables.{name}",
+            f"[{lo:g}, {hi:g}] leaves the solver's limits: {name} {rule(name)}",
+        )
+    keys = {"A": "variables.A", "k": "variables.k", "aoa": f"{key}.aoa", "re": f"{key}.re"}
+    for resolution in levels or (o.resolution,):
+        for a in b["A"]:
+            for k in b["k"]:
+                spec = solver.PlateSpec(
+                    A=a,
+                    k=k,
+                    resolution=resolution,
+                    aoa=o.aoa,
+                    re=o.re,
+                    periods=o.periods,
+                    **design_cover(b["A"][1], b["k"][1]),
+                )
+                try:
+                    solver.check_spec(spec)
+                except solver.SpecError as e:
+                    what = f"{e.param} = {e.what}" if e.param else e.what
+                    raise ConfigError(f"{keys.get(e.param, key)}: {what}") from None
+
+
+register(
+    Kind(
+        "plate",
+        PlateSettings,
+        _build,
+        variables=_variables,
+        fixed_variables=True,
+        check=_check,
+    )
+)
