@@ -119,6 +119,7 @@ def test_no_python_module_writes_a_plate_default_down():
         pkg / "defaults.py",
         pkg / "solver.py",
         pkg / "cli.py",
+        pkg / "commands.py",
         pkg / "objectives" / "plate.py",
     ]:
         tree = ast.parse(path.read_text())

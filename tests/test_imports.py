@@ -19,16 +19,24 @@ is used so that a run without it works and ``import spanbo`` stays light:
 - a module of the package that imports one of these at its top (``dask_quiet``,
   which subclasses Dask's scheduler and worker): it is as optional as they are.
 
-Two edges are not edges of the graph: an import of the package itself (``from .
-import __version__``: Python initialises a package before any of its modules), and the
-package's own ``__getattr__`` (PEP 562), which loads ``spanbo.api`` on first use of
-``spanbo.maximize`` and the like, so that ``import spanbo`` imports nothing else (the
-one function-local import of a package module, named here). ``spanbo._solver`` is the
-compiled extension, a leaf."""
+An import of the package itself (``from . import __version__``: Python initialises a
+package before any of its modules) is not an edge of the graph. Two function-local
+imports of package modules are lazy by design, named here, and still edges of the
+graph: the package's own ``__getattr__`` (PEP 562), which loads ``spanbo.api`` on
+first use of ``spanbo.maximize`` and the like, so that ``import spanbo`` imports
+nothing else; and the command line's ``_commands``, which loads ``spanbo.commands``
+(what the commands do) when a command runs, so that ``spanbo --help`` and its
+options' checks import neither the optimiser nor the figures (scipy, smt). The
+configuration layer imports only light settings modules: importing ``spanbo.config``
+or ``spanbo.cli`` loads neither scipy.stats nor scipy.optimize (tested in a fresh
+interpreter below). ``spanbo._solver`` is the compiled extension, a leaf."""
 
 from __future__ import annotations
 
 import ast
+import json
+import subprocess
+import sys
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "python" / "spanbo"
@@ -49,7 +57,10 @@ OPTIONAL = {
     "mpl_toolkits",
 }
 # (module, the function, the module it imports): lazy by design, see the docstring
-LAZY_EXPORTS = {("spanbo", "__getattr__", "spanbo.api")}
+LAZY_EXPORTS = {
+    ("spanbo", "__getattr__", "spanbo.api"),
+    ("spanbo.cli", "_commands", "spanbo.commands"),
+}
 
 
 def modules(package: Path = PACKAGE) -> dict[str, tuple[Path, bool]]:
@@ -111,7 +122,7 @@ def graph() -> tuple[dict[str, set[str]], list[str]]:
                 lazy = top in optional or t in optional or (m, func, t) in LAZY_EXPORTS
                 if not lazy and where not in bad:
                     bad.append(where)
-            if not t or t == ROOT or t == m or (m, func, t) in LAZY_EXPORTS:
+            if not t or t == ROOT or t == m or (m, "__getattr__", t) in LAZY_EXPORTS:
                 continue
             edges[m].add(t)
     return edges, bad
@@ -184,3 +195,36 @@ def test_the_package_imports_one_way():
 def test_imports_inside_functions_are_of_optional_dependencies_only():
     _, bad = graph()
     assert not bad, f"{len(bad)} function-local imports:\n" + "\n".join(bad)
+
+
+def _loaded_by(module: str) -> set[str]:
+    """The modules a fresh interpreter holds after ``import module``."""
+    code = f"import json, sys, {module}; print(json.dumps(sorted(sys.modules)))"
+    p = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        check=True,
+        env={"PYTHONPATH": str(PACKAGE.parent), "PATH": "/usr/bin:/bin"},
+    )
+    return set(json.loads(p.stdout))
+
+
+HEAVY = ("scipy.stats", "scipy.optimize", "scipy.ndimage", "smt", "matplotlib", "spanbo.gp")
+
+
+def test_the_configuration_layer_imports_no_optimiser():
+    loaded = _loaded_by("spanbo.config")
+    assert "spanbo.config" in loaded and "spanbo.objectives.plate" in loaded
+    assert not loaded & set(HEAVY), sorted(loaded & set(HEAVY))
+
+
+def test_the_command_line_loads_what_its_commands_do_only_when_one_runs():
+    loaded = _loaded_by("spanbo.cli")
+    assert "spanbo.cli" in loaded and "spanbo.commands" not in loaded
+    assert not loaded & {*HEAVY, "scipy", "numpy", "spanbo.config"}
+    # and the lazy edge is in the graph, so a cycle through it would be found
+    edges, _ = graph()
+    assert (
+        "spanbo.commands" in edges["spanbo.cli"] and "spanbo.campaign" in edges["spanbo.commands"]
+    )

@@ -18,14 +18,13 @@ import numpy as np
 import tomli_w
 
 from .acquisition import DEFAULT_PORTFOLIO, portfolio
-from .defaults import PLATE_PRIOR_COSTS, PRESETS, SEED_METHOD, method_for
+from .defaults import MAX_THREADS, MAX_WORKERS, PLATE_PRIOR_COSTS, PRESETS, SEED_METHOD, method_for
 from .exits import ConfigError, require, short
-from .flowpicture import missing_library
-from .gp import GPSettings
+from .extras import missing_library
 from .history import is_reserved
-from .mf_loop import design_cost
+from .mf_design import design_cost
 from .objectives import KINDS, MULTI_FIDELITY
-from .optim import MaximiserSettings
+from .settings import GPSettings, MaximiserSettings
 
 _SEED = PRESETS[SEED_METHOD]
 
@@ -36,8 +35,6 @@ MF_KINDS = ("forrester-mf", "branin-mf", "hartmann3-mf")
 # Upper limits, so that an extreme value is refused at once rather than run for hours
 # or allocate without end.
 MAX_STRING = 100_000  # characters of any string (a command line is at most 128 KiB)
-MAX_WORKERS = 256  # evaluations in flight
-MAX_THREADS = 1024
 MAX_INITIAL = 1000  # the optimal Latin hypercube's cost grows quickly with its size
 MAX_ITERATIONS = 100_000
 MAX_GRID = 1000  # plots.resolution, plots.contrast_grids: points per axis

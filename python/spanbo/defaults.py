@@ -163,6 +163,10 @@ def default_config() -> dict:
     return tomllib.loads(DEFAULT_TOML)
 
 
+# Limits of the executor, shared by the configuration and the command line's options.
+MAX_WORKERS = 256  # evaluations in flight
+MAX_THREADS = 1024  # threads per evaluation
+
 # The plate's relative cost of one evaluation per resolution, a multi-fidelity
 # campaign's prior until it has measured its own (fidelity.cost = "measured"): the
 # README's `spanbo bench` seconds per step times the steps of A = 1, k = 0.49

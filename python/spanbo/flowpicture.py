@@ -12,7 +12,6 @@ so that it follows the flow's strength rather than its single largest value.
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -22,16 +21,7 @@ from .defaults import PICTURE_Q_FRACTION, PICTURE_Q_PERCENTILE
 from .flow import FlowBox, plate_quads
 
 MAX_TRIANGLES = 60_000  # a coarser marching step above this, so drawing stays quick
-INSTALL_HINT = "pip install 'spanbo[picture]'"
 VIEW = (35.0, -55.0)  # elevation and azimuth (degrees) of the camera, y up
-
-
-def missing_library() -> str | None:
-    """None when the picture can be drawn; else what to install (checked without
-    importing scikit-image, so a refusal comes at once)."""
-    if importlib.util.find_spec("skimage") is None:
-        return f"needs scikit-image, which is not installed: {INSTALL_HINT}"
-    return None
 
 
 def plate_distance(box: FlowBox) -> np.ndarray:

@@ -33,6 +33,7 @@ import numpy as np
 from scipy.linalg import LinAlgError, cho_solve, cholesky, solve_triangular
 from scipy.optimize import minimize
 
+from .settings import GPSettings
 from .warping import OutputWarp
 
 SQRT5 = np.sqrt(5.0)
@@ -50,21 +51,6 @@ LENGTH_PRIOR_SCALE = float(np.sqrt(3.0))
 NOISE_PRIOR_LOC = -10.0
 NOISE_PRIOR_SCALE = 1.0
 WARPS = ("none", "yeo-johnson")
-
-
-@dataclass(frozen=True)
-class GPSettings:
-    """Model choices. ``kernel`` is ``"se"`` or ``"matern52"``; ``prior_mean`` is
-    ``"data"`` (the sample mean, zero after standardisation) or ``"ml"`` (the constant
-    that maximises the likelihood, the generalised-least-squares estimate)."""
-
-    kernel: str = "se"
-    ard: bool = False
-    restarts: int = 5
-    prior_mean: str = "data"
-    noise: float | None = None  # fixed noise standard deviation in scaled units; None = fitted
-    priors: bool = False  # MAP with the priors above instead of ML-II
-    warp: str = "none"  # output warp: "none" or "yeo-johnson"
 
 
 def _kernel(kind: str, r2: np.ndarray, sf2: float) -> np.ndarray:

@@ -49,32 +49,13 @@ from .acquisition import EI, Acquisition, default_portfolio
 from .doe import optimal_lhs
 from .gp import GPSettings
 from .hedge import Hedge
+from .mf_design import initial_sizes
 from .mfgp import MultiFidelityGP
 from .objectives import MULTI_FIDELITY
 from .optim import MaximiserSettings, maximise_all, maximise_mean
 
 _FIT, _SOBOL, _DRAW, _MEAN, _FINAL, _STOP = 1, 2, 3, 4, 5, 6  # purposes of derived generators
 EI0 = EI(0.0)
-
-
-def initial_sizes(dim: int, budget: float, levels: int) -> tuple[int, ...]:
-    """Points of the nested initial design per level, cheapest first: the top level gets
-    d + 1 points but at most a quarter of the budget, and never fewer than 3 (enough to
-    estimate rho and the constant with a residual); the cheapest 10 d; the levels
-    between them are geometric. For 2 levels and d = 1: 10 and 3."""
-    top = max(3, min(dim + 1, int(budget // 4)))
-    low = max(10 * dim, top)
-    if levels == 1:
-        return (top,)
-    sizes = np.geomspace(low, top, levels)
-    return tuple(int(round(s)) for s in sizes)
-
-
-def design_cost(dim: int, budget: float, costs, initial: tuple[int, ...] | None = None) -> float:
-    """The cost of the nested initial design in top-level evaluations, given the
-    relative ``costs`` per level (cheapest first; normalised by the top one)."""
-    sizes = initial or initial_sizes(dim, budget, len(costs))
-    return sum(n * float(c) / float(costs[-1]) for n, c in zip(sizes, costs, strict=True))
 
 
 def nested_design(bounds: np.ndarray, sizes: tuple[int, ...], seed: int) -> list[np.ndarray]:

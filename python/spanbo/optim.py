@@ -10,25 +10,13 @@ Sobol set, so the deterministic members see the same points whatever the portfol
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from scipy.optimize import minimize
 from scipy.stats import qmc
 
 from .acquisition import Acquisition
 from .gp import GaussianProcess
-
-
-@dataclass(frozen=True)
-class MaximiserSettings:
-    """``raw_samples`` quasi-random points (a power of two), ``starts`` local searches,
-    ``duplicate_tol`` the smallest distance (in the unit box) a candidate keeps from
-    any point already evaluated or pending."""
-
-    raw_samples: int = 1024
-    starts: int = 5
-    duplicate_tol: float = 1e-4
+from .settings import MaximiserSettings
 
 
 def _far_enough(u: np.ndarray, taken_u: np.ndarray, tol: float) -> bool:

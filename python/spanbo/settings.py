@@ -1,0 +1,34 @@
+"""The optimiser's settings that a configuration builds: the surrogate's
+(:class:`GPSettings`, used by gp.py) and the maximiser's (:class:`MaximiserSettings`,
+used by optim.py). Plain dataclasses without scipy, so that the configuration layer
+imports them alone; the modules that run the optimiser import the heavy libraries."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class GPSettings:
+    """Model choices. ``kernel`` is ``"se"`` or ``"matern52"``; ``prior_mean`` is
+    ``"data"`` (the sample mean, zero after standardisation) or ``"ml"`` (the constant
+    that maximises the likelihood, the generalised-least-squares estimate)."""
+
+    kernel: str = "se"
+    ard: bool = False
+    restarts: int = 5
+    prior_mean: str = "data"
+    noise: float | None = None  # fixed noise standard deviation in scaled units; None = fitted
+    priors: bool = False  # MAP with the priors above instead of ML-II
+    warp: str = "none"  # output warp: "none" or "yeo-johnson"
+
+
+@dataclass(frozen=True)
+class MaximiserSettings:
+    """``raw_samples`` quasi-random points (a power of two), ``starts`` local searches,
+    ``duplicate_tol`` the smallest distance (in the unit box) a candidate keeps from
+    any point already evaluated or pending."""
+
+    raw_samples: int = 1024
+    starts: int = 5
+    duplicate_tol: float = 1e-4
