@@ -174,8 +174,12 @@ def main() -> None:
         target = out / f"workers{w}"
         if target.exists() or (out / f"workers{w}.json").exists():
             _fail(f"error: --out: {target} exists (a run of {w} worker(s) is there)")
-    # both runs share one force-system cache, built by the first run's first evaluation
-    raw.setdefault("objective", {})["cache_dir"] = str((out / "ib-cache").resolve())
+    # both plate runs share one force-system cache, built by the first run's first
+    # evaluation ([objective.plate] cache_dir, or the flat form's)
+    obj = raw.setdefault("objective", {})
+    if obj.get("kind") == "plate":
+        table = obj["plate"] if isinstance(obj.get("plate"), dict) else obj
+        table["cache_dir"] = str((out / "ib-cache").resolve())
     campaign = {"config": a.config, "raw": raw, "threads": a.threads}
     for w in counts:
         wall, res = run(raw, w, a.threads, out / f"workers{w}")
