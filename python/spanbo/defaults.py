@@ -122,6 +122,8 @@ seed = 0
 
 [objective]
 kind = "plate"
+
+[objective.plate]
 resolution = "quick"
 
 [variables]
@@ -162,6 +164,10 @@ def default_config() -> dict:
     hedged iterations, quick resolution, evaluated one at a time on this machine."""
     return tomllib.loads(DEFAULT_TOML)
 
+
+# Limits of the executor, shared by the configuration and the command line's options.
+MAX_WORKERS = 256  # evaluations in flight
+MAX_THREADS = 1024  # threads per evaluation
 
 # The plate's relative cost of one evaluation per resolution, a multi-fidelity
 # campaign's prior until it has measured its own (fidelity.cost = "measured"): the

@@ -29,7 +29,8 @@ from scipy.stats import qmc  # noqa: E402
 
 from ..config import OptimizerConfig  # noqa: E402
 from ..defaults import PRESETS  # noqa: E402
-from ..gp import NOISE_PRIORS, GaussianProcess  # noqa: E402
+from ..gp import GaussianProcess  # noqa: E402
+from ..settings import NOISE_PRIORS  # noqa: E402
 from .functions import PROBLEMS  # noqa: E402
 from .suite import initial_design, parse_seeds  # noqa: E402
 
