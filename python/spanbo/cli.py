@@ -260,50 +260,19 @@ def report(run_dir, as_json):
 @click.option("--quiet", is_flag=True, help="No progress bar.")
 @click.option("--json", "as_json", is_flag=True, help="Last stdout line: the result as JSON.")
 @guarded
-def evaluate(
-    amplitude,
-    k,
-    resolution,
-    aoa,
-    re,
-    t_end,
-    t_skip,
-    out,
-    checkpoint_every,
-    snapshot,
-    snapshot_every,
-    picture,
-    cache_dir,
-    quiet,
-    as_json,
-):
+def evaluate(**flags):
     """One flow simulation of the plate: forces and power factor."""
+    out, snapshot, picture = flags["out"], flags["snapshot"], flags["picture"]
     # the flags alone, refused at once
     if snapshot and not out:
         raise BadInput("--snapshot: needs --out DIR (where the flow files are written)")
     if picture and not out:
         raise BadInput("--picture: needs --out DIR (where flow.png is written)")
-    if snapshot_every is not None and not snapshot:
+    if flags["snapshot_every"] is not None and not snapshot:
         raise BadInput("--snapshot-every: only with --snapshot")
     if picture and (missing := missing_library()):
         raise BadInput(f"--picture: {missing}")
-    _commands().evaluate(
-        amplitude,
-        k,
-        resolution,
-        aoa,
-        re,
-        t_end,
-        t_skip,
-        out,
-        checkpoint_every,
-        snapshot,
-        snapshot_every,
-        picture,
-        cache_dir,
-        quiet,
-        as_json,
-    )
+    _commands().evaluate(**flags)
 
 
 @main.command()
