@@ -348,16 +348,15 @@ def _answers_http(port):
 def test_a_dask_local_cluster_serves_http_only_when_asked(tmp_path, dashboard):
     pytest.importorskip("distributed")
     command = SLOW_COSINE.replace("{delay}", "0.1").replace("{log}", "")
-    cfg = from_dict(
-        {
-            "objective": {"kind": "command", "command": command},
-            "variables": {"x1": [-1.0, 1.0], "x2": [-1.0, 1.0]},
-            "design": {"initial": 3},
-            "optimizer": {"iterations": 0},
-            "executor": {"kind": "dask", "workers": 2, "dashboard": dashboard},
-            "plots": {"enabled": False},
-        }
-    )
+    raw = {
+        "objective": {"kind": "command", "command": command},
+        "variables": {"x1": [-1.0, 1.0], "x2": [-1.0, 1.0]},
+        "design": {"initial": 3},
+        "optimizer": {"iterations": 0},
+        "executor": {"kind": "dask", "workers": 2, "dashboard": dashboard},
+        "plots": {"enabled": False},
+    }
+    cfg = from_dict(raw)
     ex = make_executor(cfg)
     try:
         ports = _listening_ports(_tree(os.getpid()))
@@ -371,8 +370,35 @@ def test_a_dask_local_cluster_serves_http_only_when_asked(tmp_path, dashboard):
         assert http != [], ports
         return
     assert http == [], (ports, http)
-    res = Campaign(cfg, tmp_path / "run", progress=False).run(ex)  # and the cluster works
+    # and while the evaluations run: every port the cluster's processes (and the
+    # commands below them) listen on, probed as it appears
+    log = tmp_path / "evaluations.log"
+    command = SLOW_COSINE.replace("{delay}", "1.0").replace("{log}", str(log))
+    cfg = from_dict({**raw, "objective": {"kind": "command", "command": command}})
+    seen, probes, done = set(ports), [], threading.Event()
+
+    def watch():
+        while not done.is_set():
+            for p in _listening_ports(_tree(os.getpid())):
+                if p not in seen:
+                    seen.add(p)
+                    if _answers_http(p):
+                        http.append(p)
+            probes.append(time.time())
+            done.wait(0.05)
+
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    try:
+        res = Campaign(cfg, tmp_path / "run", progress=False).run(ex)  # the cluster works
+    finally:
+        done.set()
+        watcher.join()
     assert res.evaluations == 3 and res.failed == 0
+    spans = [tuple(map(float, line.split())) for line in log.read_text().splitlines()]
+    during = [t for t in probes if any(t0 < t < t1 for t0, t1 in spans)]
+    assert len(spans) == 3 and len(during) >= 3, (spans, probes)
+    assert http == [], (sorted(seen), http)
 
 
 # the cosine problem, slow on one half of the box: which of two evaluations in flight
