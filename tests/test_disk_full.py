@@ -15,6 +15,8 @@ from click.testing import CliRunner
 
 from spanbo import durable
 from spanbo.cli import main
+from spanbo.config import ExecutorConfig
+from spanbo.dask_executor import DaskExecutor
 from spanbo.executors import InlineExecutor, ProcessExecutor
 from spanbo.history import read_rows
 from spanbo.objectives.base import Evaluation, Objective, evaluate
@@ -228,7 +230,16 @@ class WritesAFile(Objective):
         return Evaluation(0.5)
 
 
-@pytest.mark.parametrize("executor", [InlineExecutor, lambda: ProcessExecutor(1)])
+def _dask_executor():
+    pytest.importorskip("distributed")
+    return DaskExecutor(ExecutorConfig(kind="dask", workers=1))
+
+
+@pytest.mark.parametrize(
+    "executor",
+    [InlineExecutor, lambda: ProcessExecutor(1), _dask_executor],
+    ids=["inline", "pool", "dask"],
+)
 def test_a_full_disk_in_an_evaluation_stops_the_run_instead_of_failing_the_point(executor):
     ex = executor()
     try:
