@@ -35,9 +35,12 @@ from __future__ import annotations
 
 import ast
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
+
+import spanbo
 
 PACKAGE = Path(__file__).resolve().parents[1] / "python" / "spanbo"
 ROOT = "spanbo"
@@ -198,15 +201,12 @@ def test_imports_inside_functions_are_of_optional_dependencies_only():
 
 
 def _loaded_by(module: str) -> set[str]:
-    """The modules a fresh interpreter holds after ``import module``."""
+    """The modules a fresh interpreter holds after ``import module``: the spanbo these
+    tests import (the source tree with its built extension, or the installed one)."""
     code = f"import json, sys, {module}; print(json.dumps(sorted(sys.modules)))"
-    p = subprocess.run(
-        [sys.executable, "-c", code],
-        capture_output=True,
-        text=True,
-        check=True,
-        env={"PYTHONPATH": str(PACKAGE.parent), "PATH": "/usr/bin:/bin"},
-    )
+    env = {**os.environ, "PYTHONPATH": str(Path(spanbo.__file__).resolve().parents[1])}
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert p.returncode == 0, p.stderr[-2000:]
     return set(json.loads(p.stdout))
 
 
