@@ -162,16 +162,16 @@ def short_plate(tmp_path_factory, ib_cache):
     from spanbo.objectives.plate import Plate
 
     cache = ib_cache
-    made = Plate.from_config.__func__
+    made = Plate.from_settings.__func__
 
-    def from_config(cls, *a, **kw):
+    def from_settings(cls, *a, **kw):
         obj = made(cls, *a, **kw)
         obj.case.update(resolution="quick", t_skip=0.05, t_end=0.1)
         obj.cache_dir, obj.checkpoint_every_s = cache, 0.0
         return obj
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(Plate, "from_config", classmethod(from_config))
+        mp.setattr(Plate, "from_settings", classmethod(from_settings))
         base = tmp_path_factory.mktemp("plate")
         (base / "c.toml").write_text(PLATE_CONFIG)
         disk = FillingAtCheckpoint(None)
@@ -180,7 +180,7 @@ def short_plate(tmp_path_factory, ib_cache):
         assert r.exit_code == 0, r.output
         assert all(n >= 2 for n in disk.saves.values()) and len(disk.saves) == 2
         mp.undo()
-        mp.setattr(Plate, "from_config", classmethod(from_config))
+        mp.setattr(Plate, "from_settings", classmethod(from_settings))
         yield base / "c.toml", read_rows(base / "ref" / "history.csv")
 
 
