@@ -76,6 +76,19 @@ def reference(tmp_path_factory):
     return base / "c.toml", rows(base / "ref"), disk.fsyncs
 
 
+def _stops_in_one_line(cfg, out, disk, where, monkeypatch):
+    """``spanbo optimize`` on a disk that fills: exit 1 and one line naming the file
+    under ``where`` that could not be written."""
+    monkeypatch.setattr(durable, "os", disk)
+    r = optimize(cfg, out)
+    monkeypatch.undo()
+    assert disk.full and r.exit_code == 1, (r.exit_code, r.output[-500:])
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr[-800:]
+    assert lines[0].startswith(f"error: cannot write {where}"), lines[0]
+    assert "No space left on device" in lines[0] and "run the same command again" in lines[0]
+
+
 @pytest.mark.parametrize("fraction", [0.3, 0.7])
 def test_a_disk_full_mid_run_is_one_line_and_the_run_resumes(
     reference, tmp_path, monkeypatch, fraction
@@ -83,15 +96,7 @@ def test_a_disk_full_mid_run_is_one_line_and_the_run_resumes(
     cfg, expected, fsyncs = reference
     assert len(expected) == 8
     out = tmp_path / "run"
-    disk = FillingDisk(room=int(fraction * fsyncs))
-    monkeypatch.setattr(durable, "os", disk)
-    r = optimize(cfg, out)
-    monkeypatch.undo()
-    assert disk.full and r.exit_code == 1, (r.exit_code, r.output[-500:])
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr[-800:]
-    assert lines[0].startswith(f"error: cannot write {out}/"), lines[0]
-    assert "No space left on device" in lines[0] and "run the same command again" in lines[0]
+    _stops_in_one_line(cfg, out, FillingDisk(room=int(fraction * fsyncs)), f"{out}/", monkeypatch)
     assert not [p.name for p in out.iterdir() if durable.is_temporary(p.name)]
     # what was written before the disk filled is readable: the finished rows as an
     # uninterrupted run wrote them (a torn last line is not a row) and a whole state
@@ -189,15 +194,9 @@ def test_a_disk_full_in_a_plate_checkpoint_is_one_line_and_the_evaluation_resume
 ):
     cfg, expected = short_plate
     out = tmp_path / "run"
-    disk = FillingAtCheckpoint(1)
-    monkeypatch.setattr(durable, "os", disk)
-    r = optimize(cfg, out)
-    monkeypatch.undo()
-    assert disk.full and r.exit_code == 1, (r.exit_code, r.output[-500:])
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr[-800:]
-    assert lines[0].startswith(f"error: cannot write {out.resolve()}/checkpoints/"), lines[0]
-    assert "No space left on device" in lines[0] and "run the same command again" in lines[0]
+    _stops_in_one_line(
+        cfg, out, FillingAtCheckpoint(1), f"{out.resolve()}/checkpoints/", monkeypatch
+    )
     # the evaluation is not recorded as failed: the first is in the history, the
     # second in flight in the state, its first checkpoint whole, no temporary left
     assert [row["id"] for row in read_rows(out / "history.csv")] == ["0"]
