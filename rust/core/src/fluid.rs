@@ -359,17 +359,22 @@ crate::wide! {
         const L: usize = 8;
         let n = ih0.len();
         let (u0, b0, b1, c0, c1) = (&u0[..n + 1], &b0[..n], &b1[..n], &c0[..n], &c1[..n]);
-        let cell = |i: usize| {
-            max_nan(u0[i].abs(), u0[i + 1].abs()) * ih0[i]
-                + max_nan(b0[i].abs(), b1[i].abs()) * cy
-                + max_nan(c0[i].abs(), c1[i].abs()) * cz
-        };
+        // A macro, not a closure: a closure would be compiled without the body's
+        // target features and called per cell.
+        macro_rules! cell {
+            ($i:expr) => {{
+                let i = $i;
+                max_nan(u0[i].abs(), u0[i + 1].abs()) * ih0[i]
+                    + max_nan(b0[i].abs(), b1[i].abs()) * cy
+                    + max_nan(c0[i].abs(), c1[i].abs()) * cz
+            }};
+        }
         let mut m = [0.0f64; L];
         let mut nan = [false; L];
         let mut i = 0;
         while i + L <= n {
             for l in 0..L {
-                let v = cell(i + l);
+                let v = cell!(i + l);
                 m[l] = if v > m[l] { v } else { m[l] };
                 nan[l] |= v.is_nan();
             }
@@ -381,7 +386,7 @@ crate::wide! {
             any_nan |= nan[l];
         }
         for i in i..n {
-            let v = cell(i);
+            let v = cell!(i);
             best = if v > best { v } else { best };
             any_nan |= v.is_nan();
         }

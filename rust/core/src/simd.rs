@@ -71,7 +71,9 @@ pub fn f64_lanes() -> usize {
 
 /// Defines a function whose body runs compiled for the widest instruction set of the
 /// CPU ([`level`]). The body is plain Rust; keep its loops over slices so that they
-/// vectorise. Setting the environment variable `SPANBO_SIMD=baseline` forces the
+/// vectorise, and write repeated expressions as `macro_rules!` rather than closures: a
+/// closure is compiled without the body's target features and, if not inlined, runs at
+/// the baseline width. Setting the environment variable `SPANBO_SIMD=baseline` forces the
 /// baseline copy (to compare widths).
 #[macro_export]
 macro_rules! wide {

@@ -47,8 +47,9 @@ impl Default for ImmersedBoundaryParams {
 /// `u* = E C s* + u_inf` at the points (exact for the uniform `u_inf`: `sum phi = 1`),
 /// `f = Q^-1 (U_b - u*)` with `U_b = 0` (the points are at rest in the plate frame), and
 /// `s = s* + K^-1 C^T H f`, so that on return `E (C s + q_inf) = U_b` to the accuracy of
-/// the factorised solve. All of it works on the box of cells around the body; the last
-/// solve returns `s` on all interior edges.
+/// the factorised solve (not measured in the step: the tests measure it after every step
+/// of plate runs, `tests/ib_fluid.rs`). All of it works on the box of cells around the
+/// body; the last solve returns `s` on all interior edges.
 ///
 /// The force of the fluid on the body after each step, `-sum_l w_l sum_k f_l^(k)` summed
 /// over the stages `k` of the step (each stage's force acts over the whole `dt` of its
@@ -66,7 +67,6 @@ pub struct ImmersedBoundary {
     f: Vec<f64>,
     f_step: Vec<f64>,
     record: Arc<Mutex<ForceRecord>>,
-    last_slip: f64,
     correction_solve: CorrectionSolve,
     /// Interior-edge index of every box edge, and a full right-hand side that is zero
     /// outside the box (for [`CorrectionSolve::Full`] only: empty otherwise), of
@@ -165,7 +165,6 @@ impl ImmersedBoundary {
             f: vec![0.0; n],
             f_step: vec![0.0; n],
             record: Arc::new(Mutex::new(ForceRecord::default())),
-            last_slip: 0.0,
         }
         .with_correction_solve(CorrectionSolve::default()))
     }
@@ -202,10 +201,6 @@ impl ImmersedBoundary {
     /// The box of cells the forcing works on.
     pub fn cell_box(&self) -> CellBox {
         self.cell_box
-    }
-    /// Largest `|E (C s + q_inf) - U_b|` after the last correction.
-    pub fn last_slip(&self) -> f64 {
-        self.last_slip
     }
     /// The Lagrangian forces `f` (component-major, force per unit mass on the fluid) of the
     /// last stage.
@@ -256,11 +251,6 @@ impl ForcingSystem for ImmersedBoundary {
                     .forward(c.coef, &c.fdm.layout, &self.full_rhs, c.s_hat, true, c.work)?;
             }
         }
-        // Post-condition check: the slip of the corrected s.
-        c.fdm
-            .inverse(c.s_hat, &self.edges, &mut self.box_s, c.work)?;
-        self.slip_from_box(c.ops, c.u_inf);
-        self.last_slip = self.u.iter().fold(0.0, |m, v| m.max(v.abs()));
         if c.stage == 0 {
             self.f_step.iter_mut().for_each(|v| *v = 0.0);
         }
