@@ -125,6 +125,18 @@ def test_bench_json(tmp_path):
     assert p.returncode == 0, p.stderr
     d = json.loads(p.stdout.strip().splitlines()[-1])
     assert d["cells"] == 54 * 48 * 64 and d["s_per_step"] > 0 and d["peak_rss_mb"] > 0
+    assert d["subnormals_flushed"] is True
+
+
+def test_the_solver_pool_flushes_subnormals_and_this_thread_does_not():
+    """The far field of a long run decays into subnormal numbers, which cost a microcode
+    assist per instruction on Intel CPUs: the solver's threads flush them (MXCSR), the
+    Python thread keeps IEEE arithmetic."""
+    from spanbo._solver import machine_probe
+
+    assert machine_probe(dgemm_n=64, copy_mb=1)["subnormals_flushed"] is True
+    tiny = np.float64(np.finfo(np.float64).tiny)
+    assert tiny / 4.0 > 0.0
 
 
 def test_stationary_plate_averages_over_what_the_run_has():

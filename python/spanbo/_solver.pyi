@@ -35,7 +35,7 @@ def plate_points(case: dict[str, Any], t: float) -> npt.NDArray[np.float64]:
     ValueError for a case the solver cannot run."""
 
 def machine_probe(dgemm_n: int = 1536, copy_mb: int = 256) -> dict[str, Any]:
-    """``dgemm_flops``, ``copy_bytes_per_s``, ``simd``, ``threads``."""
+    """``dgemm_flops``, ``copy_bytes_per_s``, ``simd``, ``threads``, ``subnormals_flushed``."""
 
 class FactorBuffer:
     def __init__(self, capacity: int = 0) -> None: ...

@@ -53,7 +53,8 @@ def numpy_dgemm_rate(n: int = 1536, threads: int | None = None) -> float:
 
 
 def limits() -> dict:
-    """``cpu``, ``threads``, ``simd``, ``dgemm_flops`` (the larger of ``faer_dgemm_flops``
+    """``cpu``, ``threads``, ``simd``, ``subnormals_flushed`` (on every solver thread),
+    ``dgemm_flops`` (the larger of ``faer_dgemm_flops``
     and ``numpy_dgemm_flops``) and ``copy_bytes_per_s``, measured now in a child process
     (so that the probes' arrays do not count in the caller's peak memory)."""
     out = subprocess.run(
@@ -74,6 +75,7 @@ def measure() -> dict:
         "numpy_dgemm_flops": npy,
         "dgemm_flops": max(float(p["dgemm_flops"]), npy),
         "copy_bytes_per_s": float(p["copy_bytes_per_s"]),
+        "subnormals_flushed": bool(p["subnormals_flushed"]),
     }
 
 

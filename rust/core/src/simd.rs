@@ -51,6 +51,34 @@ fn detect() -> Level {
     Level::Baseline
 }
 
+/// Makes this thread's vector arithmetic treat subnormal numbers as zero, as inputs and
+/// as results (the FTZ and DAZ bits of x86-64's MXCSR; nothing elsewhere). A flow's
+/// far field decays towards zero and, after a few thousand steps, holds values below
+/// `f64::MIN_POSITIVE` (2.2e-308), on which Intel CPUs take a microcode assist of about
+/// a hundred cycles per instruction; flushed, they cost what any number costs. Results
+/// change only where a number below 2.2e-308 would have been kept. The solver's thread
+/// pools call this on each of their threads as they start.
+pub fn flush_subnormals() {
+    #[cfg(target_arch = "x86_64")]
+    {
+        const FTZ: u32 = 1 << 15;
+        const DAZ: u32 = 1 << 6;
+        let mut csr: u32 = 0;
+        // Safety: stmxcsr / ldmxcsr read and write the 32-bit word given; only the two
+        // rounding-mode-independent flush bits are changed.
+        unsafe {
+            std::arch::asm!("stmxcsr [{}]", in(reg) &mut csr, options(nostack, preserves_flags));
+            csr |= FTZ | DAZ;
+            std::arch::asm!("ldmxcsr [{}]", in(reg) &csr, options(nostack, preserves_flags));
+        }
+    }
+}
+
+/// Whether this thread flushes subnormal numbers ([`flush_subnormals`]).
+pub fn subnormals_flushed() -> bool {
+    std::hint::black_box(f64::MIN_POSITIVE) / std::hint::black_box(4.0) == 0.0
+}
+
 /// The name of [`level`]: `"avx512"`, `"avx2"` or `"baseline"`.
 pub fn width_name() -> &'static str {
     match level() {
@@ -114,6 +142,29 @@ mod tests {
                 *o = v * 1.5 - 0.25 * v * v + 1.0 / (1.0 + v * v);
             }
         }
+    }
+
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn flushed_threads_read_and_make_subnormals_as_zero() {
+        let tiny = std::hint::black_box(f64::MIN_POSITIVE);
+        let sub = std::hint::black_box(tiny / 4.0);
+        assert!(sub > 0.0 && sub < f64::MIN_POSITIVE, "this thread keeps subnormals");
+        let (made, read, normal) = std::thread::spawn(move || {
+            flush_subnormals();
+            let made = std::hint::black_box(tiny) / std::hint::black_box(4.0);
+            let read = std::hint::black_box(sub) * std::hint::black_box(1.0);
+            let normal = std::hint::black_box(tiny) * std::hint::black_box(3.0);
+            (made, read, normal)
+        })
+        .join()
+        .unwrap();
+        assert_eq!(made, 0.0, "a subnormal result is flushed");
+        assert_eq!(read, 0.0, "a subnormal input reads as zero");
+        assert_eq!(normal, 3.0 * f64::MIN_POSITIVE, "normal numbers are untouched");
+        assert!(!subnormals_flushed());
+        // The flag belongs to the thread that set it.
+        assert!(std::hint::black_box(tiny) / 4.0 > 0.0);
     }
 
     #[test]

@@ -179,6 +179,7 @@ fn pool() -> &'static rayon::ThreadPool {
     POOL.get_or_init(|| {
         rayon::ThreadPoolBuilder::new()
             .thread_name(|i| format!("spanbo-solver-{i}"))
+            .start_handler(|_| spanbo_core::simd::flush_subnormals())
             .build()
             .expect("the solver's thread pool could not start")
     })
@@ -527,7 +528,8 @@ impl PlateSimulation {
 /// This machine's limits, measured now on the solver's pool: `dgemm_flops` (an order-
 /// `dgemm_n` product with faer, best of 10), `copy_bytes_per_s` (a parallel copy of
 /// `copy_mb` MiB, bytes read + written, best of 10), the vector instruction set of the
-/// solver's own loops (`simd`) and the pool's `threads`.
+/// solver's own loops (`simd`), the pool's `threads` and whether every one of them
+/// flushes subnormal numbers to zero (`subnormals_flushed`).
 #[pyfunction]
 #[pyo3(signature = (dgemm_n = 1536, copy_mb = 256))]
 fn machine_probe<'py>(
@@ -535,11 +537,14 @@ fn machine_probe<'py>(
     dgemm_n: usize,
     copy_mb: usize,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let (g, c, t) = solve(py, || {
+    let (g, c, t, flushed) = solve(py, || {
         (
             spanbo_core::probe::dgemm_rate(dgemm_n, 10),
             spanbo_core::probe::copy_rate(copy_mb, 10),
             rayon::current_num_threads(),
+            rayon::broadcast(|_| spanbo_core::simd::subnormals_flushed())
+                .into_iter()
+                .all(|f| f),
         )
     });
     Ok(dict![py;
@@ -547,6 +552,7 @@ fn machine_probe<'py>(
         "copy_bytes_per_s" => c,
         "simd" => spanbo_core::simd::width_name(),
         "threads" => t,
+        "subnormals_flushed" => flushed,
     ])
 }
 
