@@ -115,7 +115,7 @@ def main() -> None:
 def optimize(config, out, workers, threads, max_evaluations, quiet, as_json):
     """Run the optimisation that CONFIG (TOML) describes. Without CONFIG: the study's
     campaign at the quick resolution (configs/paper-quick.toml), 35 flow simulations,
-    about half an hour on 2 cores, in runs/paper-quick."""
+    about half an hour on 2 idle cores, in runs/paper-quick."""
     _commands().optimize(config, out, workers, threads, max_evaluations, quiet, as_json)
 
 
