@@ -77,6 +77,32 @@ def _sqdist(a: np.ndarray, b: np.ndarray, ell: np.ndarray) -> np.ndarray:
     return np.einsum("ijk,ijk->ij", d, d)
 
 
+class PairSquares:
+    """The per-dimension squared differences ``(u_id - u_jd)^2`` of one set of inputs,
+    ``(d, n, n)``, formed once for the many likelihood evaluations of an ARD fit: each
+    evaluation's ``r2`` is then one weighted sum over them and the length scales'
+    gradient one contraction with ``dL/dr2``."""
+
+    def __init__(self) -> None:
+        self._u: np.ndarray | None = None
+        self._sq: np.ndarray | None = None
+
+    def of(self, u: np.ndarray) -> np.ndarray:
+        if self._u is not u:
+            diff = u.T[:, :, None] - u.T[:, None, :]
+            self._u, self._sq = u, diff * diff
+        return self._sq
+
+    def r2(self, u: np.ndarray, ell: np.ndarray) -> np.ndarray:
+        """``sum_d (u_id - u_jd)^2 / l_d^2``."""
+        return np.tensordot(1.0 / (ell * ell), self.of(u), axes=1)
+
+    def length_grads(self, u: np.ndarray, ell: np.ndarray, w_dr2: np.ndarray) -> np.ndarray:
+        """``0.5 sum_ij W_ij dK_ij/d log l_d`` for every d, from ``W * dK/dr2``
+        (``d r2 / d log l_d = -2 (dx_d / l_d)^2``)."""
+        return -np.tensordot(self.of(u), w_dr2, axes=([1, 2], [0, 1])) / (ell * ell)
+
+
 def robust_cholesky(a: np.ndarray, max_tries: int = 8) -> tuple[np.ndarray, float]:
     """Lower Cholesky factor of a symmetric positive semi-definite matrix, adding
     jitter 1e-10, 1e-9, ... times its mean diagonal until the factorisation succeeds.
@@ -119,6 +145,7 @@ class GaussianProcess:
             raise ValueError(f"unknown noise prior {self.settings.noise_prior!r}")
         self.dim = len(self.bounds)
         self.hyper: Hyper | None = None
+        self._pairs = PairSquares()
 
     # -- scaling -------------------------------------------------------------------
     def to_unit(self, x: np.ndarray) -> np.ndarray:
@@ -140,7 +167,7 @@ class GaussianProcess:
         """Negative log marginal likelihood and its gradient in log-parameters."""
         ell, sf, sn = self._unpack(theta)
         n = len(z)
-        r2 = _sqdist(u, u, ell)
+        r2 = self._pairs.r2(u, ell) if self.settings.ard else _sqdist(u, u, ell)
         kmat = _kernel(self.settings.kernel, r2, sf * sf)
         try:
             low, _ = robust_cholesky(kmat + sn * sn * np.eye(n), max_tries=4)
@@ -148,32 +175,33 @@ class GaussianProcess:
             return 1e25, np.zeros_like(theta)
         ones = np.ones(n)
         if self.settings.prior_mean == "ml":
-            kinv1 = cho_solve((low, True), ones)
+            kinv1 = cho_solve((low, True), ones, check_finite=False)
             mean = float(kinv1 @ z / (ones @ kinv1))
         else:
             mean = 0.0
         resid = z - mean
-        alpha = cho_solve((low, True), resid)
+        alpha = cho_solve((low, True), resid, check_finite=False)
         nll = 0.5 * resid @ alpha + np.log(np.diag(low)).sum() + 0.5 * n * np.log(2 * np.pi)
-        kinv = cho_solve((low, True), np.eye(n))
+        kinv = cho_solve((low, True), np.eye(n), check_finite=False)
         w = np.outer(alpha, alpha) - kinv  # dL/dK = 0.5 * w
-        grads = []
-        dr2 = _kernel_dr2(self.settings.kernel, r2, sf * sf)
-        if self.settings.ard:
-            for d in range(self.dim):
-                diff = (u[:, None, d] - u[None, :, d]) / ell[d]
-                dk = dr2 * (-2.0 * diff * diff)  # d r2 / d log l_d = -2 (dx/l)^2
-                grads.append(0.5 * np.sum(w * dk))
-        else:
-            grads.append(0.5 * np.sum(w * dr2 * (-2.0 * r2)))
-        grads.append(0.5 * np.sum(w * 2.0 * kmat))  # d/d log sf
-        if self.settings.noise is None:
-            grads.append(0.5 * np.trace(w) * 2.0 * sn * sn)  # d/d log sn
-        grad = -np.array(grads)
+        grad = -self._hyper_grads(u, w, r2, kmat, ell, sf, sn)
         if self.settings.priors:
             penalty, dpen = self.neg_log_prior(theta)
             nll, grad = nll + penalty, grad + dpen
         return nll, grad
+
+    def _hyper_grads(self, u, w, r2, kmat, ell, sf, sn) -> np.ndarray:
+        """``0.5 sum_ij W_ij dK_ij / d theta`` for theta = (log l ..., log sf[, log sn]),
+        from ``W = alpha alpha^T - K^-1`` (so that ``dL/dK = 0.5 W``)."""
+        dr2 = _kernel_dr2(self.settings.kernel, r2, sf * sf)
+        if self.settings.ard:
+            grads = list(self._pairs.length_grads(u, ell, w * dr2))
+        else:
+            grads = [0.5 * np.sum(w * dr2 * (-2.0 * r2))]  # d r2 / d log l = -2 r2
+        grads.append(0.5 * np.sum(w * 2.0 * kmat))  # d/d log sf
+        if self.settings.noise is None:
+            grads.append(0.5 * np.trace(w) * 2.0 * sn * sn)  # d/d log sn
+        return np.array(grads)
 
     def neg_log_prior(self, theta: np.ndarray) -> tuple[float, np.ndarray]:
         """-log p(theta) (up to a constant) of the MAP priors and its gradient, in the

@@ -137,7 +137,7 @@ class Discrepancy(GaussianProcess):
         gradient is the fixed-mean one at the estimate)."""
         ell, sf, sn = self._unpack(theta)
         n = len(z)
-        r2 = _sqdist(u, u, ell)
+        r2 = self._pairs.r2(u, ell) if self.settings.ard else _sqdist(u, u, ell)
         kmat = _kernel(self.settings.kernel, r2, sf * sf)
         try:
             low, _ = robust_cholesky(kmat + sn * sn * np.eye(n), max_tries=4)
@@ -145,22 +145,11 @@ class Discrepancy(GaussianProcess):
             resid = t - f @ self._gls(low, f, t)
         except LinAlgError:
             return 1e25, np.zeros_like(theta)
-        alpha = cho_solve((low, True), resid)
+        alpha = cho_solve((low, True), resid, check_finite=False)
         nll = 0.5 * resid @ alpha + np.log(np.diag(low)).sum() + 0.5 * n * np.log(2 * np.pi)
-        kinv = cho_solve((low, True), np.eye(n))
+        kinv = cho_solve((low, True), np.eye(n), check_finite=False)
         w = np.outer(alpha, alpha) - kinv
-        grads = []
-        dr2 = _kernel_dr2(self.settings.kernel, r2, sf * sf)
-        if self.settings.ard:
-            for d in range(self.dim):
-                diff = (u[:, None, d] - u[None, :, d]) / ell[d]
-                grads.append(0.5 * np.sum(w * dr2 * (-2.0 * diff * diff)))
-        else:
-            grads.append(0.5 * np.sum(w * dr2 * (-2.0 * r2)))
-        grads.append(0.5 * np.sum(w * 2.0 * kmat))
-        if self.settings.noise is None:
-            grads.append(0.5 * np.trace(w) * 2.0 * sn * sn)
-        return nll, -np.array(grads)
+        return nll, -self._hyper_grads(u, w, r2, kmat, ell, sf, sn)
 
     def _factor(self, z: np.ndarray) -> None:
         self._factor_kernel()
