@@ -4,7 +4,7 @@ from scipy.optimize import approx_fprime
 from sklearn.gaussian_process import GaussianProcessRegressor
 from sklearn.gaussian_process.kernels import RBF, ConstantKernel, Matern, WhiteKernel
 
-from spanbo.gp import GaussianProcess, GPSettings, Hyper, robust_cholesky
+from spanbo.gp import GaussianProcess, GPSettings, Hyper, PairSquares, _sqdist, robust_cholesky
 
 
 def _data(n=15, d=2, seed=0):
@@ -148,3 +148,15 @@ def test_a_log_uniform_noise_prior_finds_the_noise_of_noisy_data():
 def test_an_unknown_noise_prior_is_refused():
     with pytest.raises(ValueError, match="unknown noise prior 'flat'"):
         GaussianProcess(np.array([[0.0, 1.0]]), GPSettings(noise_prior="flat"))
+
+
+def test_pair_squares_give_the_scaled_distances_and_follow_the_inputs():
+    rng = np.random.default_rng(3)
+    pairs = PairSquares()
+    for n, d in [(9, 4), (5, 2)]:  # a second set of inputs replaces the first
+        u = rng.random((n, d))
+        ell = rng.uniform(0.1, 2.0, d)
+        assert np.allclose(pairs.r2(u, ell), _sqdist(u, u, ell), rtol=1e-13, atol=1e-15)
+        w = rng.standard_normal((n, n))
+        want = [np.sum(w * -(((u[:, None, k] - u[None, :, k]) / ell[k]) ** 2)) for k in range(d)]
+        assert np.allclose(pairs.length_grads(u, ell, w), want, rtol=1e-12, atol=1e-14)
