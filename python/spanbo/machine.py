@@ -54,9 +54,9 @@ def numpy_dgemm_rate(n: int = 1536, threads: int | None = None) -> float:
 
 def limits() -> dict:
     """``cpu``, ``threads``, ``simd``, ``subnormals_flushed`` (on every solver thread),
-    ``dgemm_flops`` (the larger of ``faer_dgemm_flops``
-    and ``numpy_dgemm_flops``) and ``copy_bytes_per_s``, measured now in a child process
-    (so that the probes' arrays do not count in the caller's peak memory)."""
+    ``dgemm_flops`` (the larger of ``faer_dgemm_flops`` and ``numpy_dgemm_flops``) and
+    ``copy_bytes_per_s``, measured now in a child process (so that the probes' arrays do
+    not count in the caller's peak memory)."""
     out = subprocess.run(
         [sys.executable, "-m", "spanbo.machine"], capture_output=True, text=True, check=True
     ).stdout

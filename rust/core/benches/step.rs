@@ -31,8 +31,7 @@ fn peak_rss_mb() -> f64 {
 fn main() {
     // All solver work on one pool, entered once (as the Python binding does), so the
     // parallel loops start on pool threads instead of handing off from this one.
-    rayon::ThreadPoolBuilder::new()
-        .start_handler(|_| spanbo_core::simd::flush_subnormals())
+    spanbo_core::simd::pool_builder()
         .build()
         .expect("thread pool")
         .install(run);

@@ -53,11 +53,11 @@ fn detect() -> Level {
 
 /// Makes this thread's vector arithmetic treat subnormal numbers as zero, as inputs and
 /// as results (the FTZ and DAZ bits of x86-64's MXCSR; nothing elsewhere). A flow's
-/// far field decays towards zero and, after a few thousand steps, holds values below
-/// `f64::MIN_POSITIVE` (2.2e-308), on which Intel CPUs take a microcode assist of about
-/// a hundred cycles per instruction; flushed, they cost what any number costs. Results
-/// change only where a number below 2.2e-308 would have been kept. The solver's thread
-/// pools call this on each of their threads as they start.
+/// far field decays towards zero and, within the first 1500 steps of a quick run, holds
+/// values below `f64::MIN_POSITIVE` (2.2e-308), on which Intel CPUs take a microcode
+/// assist of about a hundred cycles per instruction; flushed, they cost what any number
+/// costs. Results change only where a number below 2.2e-308 would have been kept. The
+/// threads of a [`pool_builder`] pool call this as they start.
 pub fn flush_subnormals() {
     #[cfg(target_arch = "x86_64")]
     {
@@ -65,13 +65,19 @@ pub fn flush_subnormals() {
         const DAZ: u32 = 1 << 6;
         let mut csr: u32 = 0;
         // Safety: stmxcsr / ldmxcsr read and write the 32-bit word given; only the two
-        // rounding-mode-independent flush bits are changed.
+        // flush bits are set, the rounding mode and exception masks are kept.
         unsafe {
             std::arch::asm!("stmxcsr [{}]", in(reg) &mut csr, options(nostack, preserves_flags));
             csr |= FTZ | DAZ;
             std::arch::asm!("ldmxcsr [{}]", in(reg) &csr, options(nostack, preserves_flags));
         }
     }
+}
+
+/// A builder of the solver's thread pool: each of its threads flushes subnormal numbers
+/// ([`flush_subnormals`]) from its start.
+pub fn pool_builder() -> rayon::ThreadPoolBuilder {
+    rayon::ThreadPoolBuilder::new().start_handler(|_| flush_subnormals())
 }
 
 /// Whether this thread flushes subnormal numbers ([`flush_subnormals`]).
@@ -149,7 +155,10 @@ mod tests {
     fn flushed_threads_read_and_make_subnormals_as_zero() {
         let tiny = std::hint::black_box(f64::MIN_POSITIVE);
         let sub = std::hint::black_box(tiny / 4.0);
-        assert!(sub > 0.0 && sub < f64::MIN_POSITIVE, "this thread keeps subnormals");
+        assert!(
+            sub > 0.0 && sub < f64::MIN_POSITIVE,
+            "this thread keeps subnormals"
+        );
         let (made, read, normal) = std::thread::spawn(move || {
             flush_subnormals();
             let made = std::hint::black_box(tiny) / std::hint::black_box(4.0);
@@ -161,10 +170,22 @@ mod tests {
         .unwrap();
         assert_eq!(made, 0.0, "a subnormal result is flushed");
         assert_eq!(read, 0.0, "a subnormal input reads as zero");
-        assert_eq!(normal, 3.0 * f64::MIN_POSITIVE, "normal numbers are untouched");
+        assert_eq!(
+            normal,
+            3.0 * f64::MIN_POSITIVE,
+            "normal numbers are untouched"
+        );
         assert!(!subnormals_flushed());
         // The flag belongs to the thread that set it.
         assert!(std::hint::black_box(tiny) / 4.0 > 0.0);
+    }
+
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn every_thread_of_a_solver_pool_flushes_subnormals() {
+        let pool = pool_builder().num_threads(3).build().unwrap();
+        assert_eq!(pool.broadcast(|_| subnormals_flushed()), vec![true; 3]);
+        assert!(!subnormals_flushed());
     }
 
     #[test]

@@ -177,9 +177,8 @@ fn case_spec(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
 fn pool() -> &'static rayon::ThreadPool {
     static POOL: OnceLock<rayon::ThreadPool> = OnceLock::new();
     POOL.get_or_init(|| {
-        rayon::ThreadPoolBuilder::new()
+        spanbo_core::simd::pool_builder()
             .thread_name(|i| format!("spanbo-solver-{i}"))
-            .start_handler(|_| spanbo_core::simd::flush_subnormals())
             .build()
             .expect("the solver's thread pool could not start")
     })
