@@ -33,9 +33,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import LinAlgError, cho_solve, cholesky, solve_triangular
+from scipy.linalg import LinAlgError
 from scipy.optimize import minimize
 
+from .linalg import cho_solve_lower, cholesky_lower, solve_lower
 from .settings import NOISE_PRIORS, GPSettings
 from .warping import OutputWarp
 
@@ -111,7 +112,7 @@ def robust_cholesky(a: np.ndarray, max_tries: int = 8) -> tuple[np.ndarray, floa
     scale = float(np.mean(np.diag(a))) or 1.0
     for attempt in range(max_tries + 1):
         try:
-            return cholesky(a + jitter * np.eye(len(a)), lower=True, check_finite=False), jitter
+            return cholesky_lower(a + jitter * np.eye(len(a))), jitter
         except LinAlgError:
             jitter = scale * 10.0 ** (-10 + attempt)
     raise LinAlgError("covariance matrix is not positive definite even with jitter")
@@ -175,14 +176,14 @@ class GaussianProcess:
             return 1e25, np.zeros_like(theta)
         ones = np.ones(n)
         if self.settings.prior_mean == "ml":
-            kinv1 = cho_solve((low, True), ones, check_finite=False)
+            kinv1 = cho_solve_lower(low, ones)
             mean = float(kinv1 @ z / (ones @ kinv1))
         else:
             mean = 0.0
         resid = z - mean
-        alpha = cho_solve((low, True), resid, check_finite=False)
+        alpha = cho_solve_lower(low, resid)
         nll = 0.5 * resid @ alpha + np.log(np.diag(low)).sum() + 0.5 * n * np.log(2 * np.pi)
-        kinv = cho_solve((low, True), np.eye(n), check_finite=False)
+        kinv = cho_solve_lower(low, np.eye(n))
         w = np.outer(alpha, alpha) - kinv  # dL/dK = 0.5 * w
         grad = -self._hyper_grads(u, w, r2, kmat, ell, sf, sn)
         if self.settings.priors:
@@ -296,11 +297,11 @@ class GaussianProcess:
         self._factor_kernel()
         n = len(z)
         if self.settings.prior_mean == "ml":
-            kinv1 = cho_solve((self.low, True), np.ones(n))
+            kinv1 = cho_solve_lower(self.low, np.ones(n))
             self.mean_z = float(kinv1 @ z / kinv1.sum())
         else:
             self.mean_z = 0.0
-        self.alpha = cho_solve((self.low, True), z - self.mean_z)
+        self.alpha = cho_solve_lower(self.low, z - self.mean_z)
 
     # -- working units -------------------------------------------------------------
     def to_work(self, y):
@@ -334,7 +335,7 @@ class GaussianProcess:
         u = self.to_unit(np.atleast_2d(x))
         ks = _kernel(self.settings.kernel, _sqdist(self.u, u, self.ell), self.sf2)
         mu_z = self.mean_z + ks.T @ self.alpha
-        v = solve_triangular(self.low, ks, lower=True, check_finite=False)
+        v = solve_lower(self.low, ks)
         mu = self.y_mean + self.y_std * mu_z
         if full_cov:
             kss = _kernel(self.settings.kernel, _sqdist(u, u, self.ell), self.sf2)
@@ -352,7 +353,7 @@ class GaussianProcess:
         dks = 2.0 * _kernel_dr2(self.settings.kernel, r2, self.sf2)[:, None] * diff  # (n, d)
         mu_z = self.mean_z + ks @ self.alpha
         dmu_z = dks.T @ self.alpha
-        kinv_ks = cho_solve((self.low, True), ks)
+        kinv_ks = cho_solve_lower(self.low, ks)
         var = max(self.sf2 + self.sn2 - ks @ kinv_ks, 1e-300)
         sd_z = np.sqrt(var)
         dvar = -2.0 * dks.T @ kinv_ks

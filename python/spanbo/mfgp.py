@@ -42,7 +42,7 @@ outputs and scales its inputs to the unit box.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import LinAlgError, cho_solve, solve_triangular
+from scipy.linalg import LinAlgError
 
 from .gp import (
     LENGTH_BOUNDS,
@@ -55,6 +55,7 @@ from .gp import (
     _sqdist,
     robust_cholesky,
 )
+from .linalg import cho_solve_lower, solve_lower
 
 # The discrepancy of two close fidelities may be far smaller than the variation of the
 # level's outputs, so its signal may shrink further than a single-level GP's.
@@ -87,7 +88,7 @@ class Discrepancy(GaussianProcess):
         u = self.to_unit(np.atleast_2d(x))
         ks = _kernel(self.settings.kernel, _sqdist(self.u, u, self.ell), self.sf2)
         h = self._regressors(mu_below) - self.kinv_f.T @ ks
-        v = solve_triangular(self.a_low, h, lower=True, check_finite=False)
+        v = solve_lower(self.a_low, h)
         return self.y_std**2 * np.einsum("ij,ij->j", v, v)
 
     def trend_var_with_grad(self, x, mu_below: float, dmu_below) -> tuple[float, np.ndarray]:
@@ -102,7 +103,7 @@ class Discrepancy(GaussianProcess):
         dh = -(self.kinv_f.T @ dks) / self._span()  # (p, d), objective coordinates
         if len(h) > 1:
             dh[1] += np.asarray(dmu_below, dtype=float) / self.y_std
-        w = cho_solve((self.a_low, True), h)
+        w = cho_solve_lower(self.a_low, h)
         return self.y_std**2 * float(h @ w), self.y_std**2 * 2.0 * (dh.T @ w)
 
     def _basis(self) -> np.ndarray:
@@ -121,7 +122,7 @@ class Discrepancy(GaussianProcess):
 
     @staticmethod
     def _gls(low: np.ndarray, f: np.ndarray, t: np.ndarray) -> np.ndarray:
-        kinv_f = cho_solve((low, True), f)
+        kinv_f = cho_solve_lower(low, f)
         return np.linalg.solve(f.T @ kinv_f, kinv_f.T @ t)
 
     def _theta_bounds(self) -> list[tuple[float, float]]:
@@ -145,9 +146,9 @@ class Discrepancy(GaussianProcess):
             resid = t - f @ self._gls(low, f, t)
         except LinAlgError:
             return 1e25, np.zeros_like(theta)
-        alpha = cho_solve((low, True), resid, check_finite=False)
+        alpha = cho_solve_lower(low, resid)
         nll = 0.5 * resid @ alpha + np.log(np.diag(low)).sum() + 0.5 * n * np.log(2 * np.pi)
-        kinv = cho_solve((low, True), np.eye(n), check_finite=False)
+        kinv = cho_solve_lower(low, np.eye(n))
         w = np.outer(alpha, alpha) - kinv
         return nll, -self._hyper_grads(u, w, r2, kmat, ell, sf, sn)
 
@@ -157,8 +158,8 @@ class Discrepancy(GaussianProcess):
         coef = self._gls(self.low, f, t)
         self.mean_z = float(coef[0])  # beta in standardised units (with rho m taken out)
         self.rho = float(coef[1]) if len(coef) > 1 else 1.0
-        self.alpha = cho_solve((self.low, True), t - f @ coef)
-        self.kinv_f = cho_solve((self.low, True), f)
+        self.alpha = cho_solve_lower(self.low, t - f @ coef)
+        self.kinv_f = cho_solve_lower(self.low, f)
         self.a_low, _ = robust_cholesky(f.T @ self.kinv_f)
 
     def offset(self) -> float:
