@@ -50,7 +50,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from .acquisition import EI, Acquisition, default_portfolio
-from .defaults import MF_STOP_MIN_TOP_PER_DIM
+from .defaults import MF_STOP_MIN_TOP_PER_DIM, PRESETS, SEED_METHOD
 from .doe import optimal_lhs
 from .gp import GPSettings
 from .hedge import Hedge
@@ -61,6 +61,7 @@ from .optim import MaximiserSettings, maximise_all, maximise_mean
 
 _FIT, _SOBOL, _DRAW, _MEAN, _FINAL, _STOP = 1, 2, 3, 4, 5, 6  # purposes of derived generators
 EI0 = EI(0.0)
+_SEED = PRESETS[SEED_METHOD]  # the defaults of a run that names no settings
 
 
 def nested_design(bounds: np.ndarray, sizes: tuple[int, ...], seed: int) -> list[np.ndarray]:
@@ -142,9 +143,9 @@ class MultiFidelityOptimizer:
         initial: tuple[int, ...] | None = None,
         gp_settings: GPSettings | None = None,
         max_settings: MaximiserSettings | None = None,
-        margin_units: str = "standardised",
-        eta: float = 4.0,
-        memory: float = 0.7,
+        margin_units: str = _SEED["margin_units"],
+        eta: float = _SEED["eta"],
+        memory: float = _SEED["memory"],
         members: tuple[Acquisition, ...] | None = None,
         stop_tolerance: float = 0.0,
         stop_min_top_per_dim: float = MF_STOP_MIN_TOP_PER_DIM,
