@@ -215,7 +215,7 @@ def test_the_suite_runs_spanbo_with_the_default_preset_and_with_the_seed_one():
     p = PROBLEMS["six-hump-camel"]
     x0, y0, _ = suite.initial_design("six-hump-camel", 0, 6)
     seen = {}
-    for name in ("spanbo", "spanbo-seed", "spanbo-log-uniform"):
+    for name in ("spanbo", "spanbo-seed", "spanbo-log-uniform", "spanbo-hedge-floor"):
         xs = []
 
         def evaluate(x, xs=xs):
@@ -227,6 +227,7 @@ def test_the_suite_runs_spanbo_with_the_default_preset_and_with_the_seed_one():
         assert set(info["fit"]) == {"noise", "signal", "length", "warp_lambda"}
     assert seen["spanbo"][:2] == ("robust", {}) and seen["spanbo-seed"][:2] == ("seed", {})
     assert seen["spanbo-log-uniform"][:2] == ("robust", {"noise_prior": "log-uniform"})
+    assert seen["spanbo-hedge-floor"][:2] == ("robust", {"hedge_floor": 1.0})
     # each is the project's optimiser with that preset (and keys), as a configuration
     # names it
     for name, (preset, variant, x) in seen.items():

@@ -27,6 +27,7 @@ def _err(raw) -> str:
         ({"optimizer": {"kernel": "rbf"}}, "optimizer.kernel"),
         ({"optimizer": {"eta": 0}}, "optimizer.eta"),
         ({"optimizer": {"memory": 1.5}}, "optimizer.memory"),
+        ({"optimizer": {"hedge_floor": -0.1}}, "optimizer.hedge_floor"),
         ({"optimizer": {"ard": 1}}, "optimizer.ard"),
         ({"design": {"initial": 0}}, "design.initial"),
         ({"objective": {"kind": "rosenbrock"}}, "objective.kind"),
@@ -144,9 +145,10 @@ def test_the_study_s_problems_default_to_the_seed_method_which_owns_the_defaults
     assert "squared-exponential kernel" in method and "exp(-|x - x'|^2 / (2 l^2))" in method
     assert (seed["kernel"], seed["ard"], seed["eta"], seed["memory"]) == ("se", False, eta, memory)
     assert (seed["priors"], seed["warp"]) == (False, "none")  # maximum likelihood, raw y
+    assert seed["hedge_floor"] == 0.0  # the method's normalisation of the gains
     assert set(seed) == {
         *("kernel", "ard", "prior_mean", "restarts", "noise", "margin_units", "eta", "memory"),
-        *("priors", "warp", "noise_prior"),
+        *("priors", "warp", "noise_prior", "hedge_floor"),
     }
     for kind in ("plate", "branin", "hartmann3", "hartmann6"):
         assert from_dict({"objective": {"kind": kind}}).optimizer.method == "seed"

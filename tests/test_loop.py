@@ -40,15 +40,26 @@ def test_ask_tell_is_deterministic_for_a_seed():
     assert [t[0] for t in a] == ["initial"] * 10 + ["bo"] * 6
 
 
-def test_state_round_trip_continues_exactly():
-    full = _drive(Optimizer(_cfg()), 16)
-    opt = Optimizer(_cfg())
-    first = _drive(opt, 12)
-    state = json.loads(json.dumps(opt.state()))
-    opt2 = Optimizer(_cfg())
-    opt2.load_state(state)
-    rest = _drive(opt2, 4)
+@pytest.mark.parametrize("opt", [{}, {"hedge_floor": 1.0}])
+def test_state_round_trip_continues_exactly(opt):
+    full = _drive(Optimizer(_cfg(**opt)), 16)
+    o = Optimizer(_cfg(**opt))
+    first = _drive(o, 12)
+    state = json.loads(json.dumps(o.state()))
+    o2 = Optimizer(_cfg(**opt))
+    o2.load_state(state)
+    rest = _drive(o2, 4)
     assert first + rest == full
+    assert ("floor" in state["hedge"]) == bool(opt)
+
+
+def test_a_hedge_floor_accumulates_the_observations_standard_deviation():
+    o = Optimizer(_cfg(hedge_floor=0.5))
+    _drive(o, 11)  # the design and the first hedged iteration: S = s^1
+    assert o.hedge.floor == 0.5 and o.hedge.scale == o.gp().y_std
+    before = o.hedge.scale
+    _drive(o, 1)
+    assert o.hedge.scale == pytest.approx(o.gp().y_std + o.hedge.memory * before, rel=1e-15)
 
 
 def test_hedge_rewards_are_the_updated_posterior_mean_at_every_candidate():

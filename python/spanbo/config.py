@@ -169,6 +169,7 @@ class OptimizerConfig:
     margin_units: str = _SEED["margin_units"]
     eta: float = _SEED["eta"]
     memory: float = _SEED["memory"]
+    hedge_floor: float = _SEED["hedge_floor"]  # hedge.py: in standard deviations; 0 = none
     raw_samples: int = 1024
     starts: int = 5
     duplicate_tol: float = 1e-4
@@ -224,6 +225,7 @@ class OptimizerConfig:
         )
         _check(0 < self.eta < math.inf, f"{p}.eta", "must be > 0 and finite")
         _check(0 <= self.memory <= 1, f"{p}.memory", "must be in [0, 1]")
+        _check(0 <= self.hedge_floor < math.inf, f"{p}.hedge_floor", "must be >= 0 and finite")
         _check(
             16 <= self.raw_samples <= 2**20 and (self.raw_samples & (self.raw_samples - 1)) == 0,
             f"{p}.raw_samples",

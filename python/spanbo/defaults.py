@@ -92,6 +92,7 @@ PRESETS: dict[str, dict] = {
         "margin_units": "standardised",
         "eta": 4.0,
         "memory": 0.7,
+        "hedge_floor": 0.0,
     },
     "robust": {
         "kernel": "matern52",
@@ -105,6 +106,7 @@ PRESETS: dict[str, dict] = {
         "margin_units": "standardised",
         "eta": 4.0,
         "memory": 0.7,
+        "hedge_floor": 0.0,
     },
 }
 

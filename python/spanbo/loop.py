@@ -106,7 +106,7 @@ class Optimizer:
         self.surrogate = Surrogate(cfg)
         self.gp_settings = self.surrogate.gp_settings
         self.max_settings = self.surrogate.max_settings
-        self.hedge = Hedge(len(self.members), eta=o.eta, memory=o.memory)
+        self.hedge = Hedge(len(self.members), eta=o.eta, memory=o.memory, floor=o.hedge_floor)
         design = optimal_lhs(self.bounds, cfg.design.initial, cfg.seed, cfg.design.criterion)
         self.s = _State(initial=design.tolist())
         self._gp_cache: tuple[int, GaussianProcess] | None = None
@@ -235,8 +235,9 @@ class Optimizer:
         self.s.observations.append(Observation(pid, list(p.x), value, ev.status))
         if p.phase == "bo":
             if len(self.data()[1]):
-                rewards, _ = self.gp().predict(np.array(p.candidates))
-                self.hedge.update(rewards)
+                gp = self.gp()
+                rewards, _ = gp.predict(np.array(p.candidates))
+                self.hedge.update(rewards, scale=gp.y_std)
             p.gains = [float(v) for v in self.hedge.gains] if self.hedge.gains is not None else None
         self.s.done.append(p)
         return p

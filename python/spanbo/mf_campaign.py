@@ -60,6 +60,7 @@ def make_mf_optimizer(cfg: Config) -> MultiFidelityOptimizer:
         margin_units=o.margin_units,
         eta=o.eta,
         memory=o.memory,
+        hedge_floor=o.hedge_floor,
         members=portfolio(o.portfolio),
         stop_tolerance=fid.stop_tolerance,
         stop_min_top_per_dim=fid.stop_min_top_per_dim,

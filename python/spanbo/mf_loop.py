@@ -146,6 +146,7 @@ class MultiFidelityOptimizer:
         margin_units: str = _SEED["margin_units"],
         eta: float = _SEED["eta"],
         memory: float = _SEED["memory"],
+        hedge_floor: float = _SEED["hedge_floor"],
         members: tuple[Acquisition, ...] | None = None,
         stop_tolerance: float = 0.0,
         stop_min_top_per_dim: float = MF_STOP_MIN_TOP_PER_DIM,
@@ -163,7 +164,7 @@ class MultiFidelityOptimizer:
         self.max_settings = max_settings or MaximiserSettings()
         self.margin_units = margin_units
         self.members = members or default_portfolio()
-        self.hedge = Hedge(len(self.members), eta=eta, memory=memory)
+        self.hedge = Hedge(len(self.members), eta=eta, memory=memory, floor=hedge_floor)
         sizes = initial or initial_sizes(self.dim, self.budget, self.levels)
         if len(sizes) != self.levels or min(sizes) < 1:
             raise ValueError(f"initial: one size >= 1 per level, got {sizes}")
@@ -366,8 +367,9 @@ class MultiFidelityOptimizer:
         v = None if status != "ok" else float(value)
         self.s.observations.append(MFObservation(pid, list(p.x), p.level, v, status))
         if p.phase == "bo":
-            rewards, _ = self.model().predict(np.array(p.candidates))
-            self.hedge.update(rewards)
+            model = self.model()
+            rewards, _ = model.predict(np.array(p.candidates))
+            self.hedge.update(rewards, scale=model.view().y_std)
             p.gains = [float(g) for g in self.hedge.gains]
         self.s.done.append(p)
         return p

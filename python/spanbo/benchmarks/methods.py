@@ -15,7 +15,9 @@ All values are for minimisation. The peers' libraries are the ``bench`` extra
   function); ``spanbo-seed``: with the study's preset (``method = "seed"``, as
   ``spanbo test-function`` runs its problems); ``spanbo-log-uniform``: ``robust``
   with ``noise_prior = "log-uniform"`` (the noise by maximum likelihood, the length
-  scales MAP). It maximises, so it is told -y.
+  scales MAP); ``spanbo-hedge-floor``: ``robust`` with ``hedge_floor = 1`` (gain
+  differences under one standard deviation of the observations do not decide the
+  hedge's draw, hedge.py). It maximises, so it is told -y.
 - ``skopt``: scikit-optimize ``gp_minimize(acq_func="gp_hedge", x0, y0,
   n_initial_points=0)``, its defaults otherwise.
 - ``bayes_opt``: bayesian-optimization's ``GPHedge`` over the nine members of
@@ -96,6 +98,11 @@ def run_spanbo_seed(bounds, x0, y0, iterations: int, seed: int, evaluate: Evalua
 
 def run_spanbo_log_uniform(bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate) -> dict:
     variant = {"noise_prior": "log-uniform"}
+    return run_spanbo(bounds, x0, y0, iterations, seed, evaluate, variant=variant)
+
+
+def run_spanbo_hedge_floor(bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate) -> dict:
+    variant = {"hedge_floor": 1.0}
     return run_spanbo(bounds, x0, y0, iterations, seed, evaluate, variant=variant)
 
 
@@ -214,6 +221,7 @@ METHODS: dict[str, Callable] = {
     "spanbo": run_spanbo,
     "spanbo-seed": run_spanbo_seed,
     "spanbo-log-uniform": run_spanbo_log_uniform,
+    "spanbo-hedge-floor": run_spanbo_hedge_floor,
     "skopt": run_skopt,
     "bayes_opt": run_bayes_opt,
     "botorch": run_botorch,
@@ -221,7 +229,7 @@ METHODS: dict[str, Callable] = {
 }
 
 # variants of a preset, measured when named (``--methods``), not by default
-VARIANTS = ("spanbo-log-uniform",)
+VARIANTS = ("spanbo-log-uniform", "spanbo-hedge-floor")
 
 # the package each method needs (None: this project), for the version in each record
 # and the check that it is installed before a run starts
@@ -229,6 +237,7 @@ PACKAGES = {
     "spanbo": None,
     "spanbo-seed": None,
     "spanbo-log-uniform": None,
+    "spanbo-hedge-floor": None,
     "skopt": ("skopt", "scikit-optimize"),
     "bayes_opt": ("bayes_opt", "bayesian-optimization"),
     "botorch": ("botorch", "botorch"),
