@@ -10,6 +10,7 @@ from scipy.optimize import minimize
 
 from spanbo.benchmarks import suite
 from spanbo.benchmarks.functions import PROBLEMS, SHIFT, ST_F, ST_X, eggholder
+from spanbo.machine import cpu_model
 
 NAMES = list(PROBLEMS)
 
@@ -196,6 +197,7 @@ def test_a_tiny_run_of_spanbo_through_the_runner(tmp_path, capsys):
         # and no better than the global minimum
         assert -1e-12 <= r["regret"] <= r["design_regret"]
         assert 0 < r["cpu_s"] and 0 < r["wall_s"]
+        assert r["cpu"] == cpu_model()
         assert r["regret"] == pytest.approx(PROBLEMS["branin"].regret(np.array(r["best_x"])))
     capsys.readouterr()
     assert suite.main(argv) == 0  # resumed: nothing left to do

@@ -30,6 +30,7 @@ limit_threads(1, keep=True)  # one thread per process unless told otherwise, bef
 
 import numpy as np  # noqa: E402
 
+from spanbo.machine import cpu_model  # noqa: E402
 from spanbo.mf_campaign import run_single_fidelity  # noqa: E402
 from spanbo.mf_loop import run_multi_fidelity  # noqa: E402
 
@@ -41,7 +42,7 @@ def one(kind: str, budget: int, mode: str, seed: int) -> dict:
         r = run_multi_fidelity(kind, float(budget), seed)
     else:
         r = run_single_fidelity(kind, SF_FACTOR * budget, seed)
-    return {**r, "problem": kind, "budget": budget, "mode": mode, "seed": seed}
+    return {**r, "problem": kind, "budget": budget, "mode": mode, "seed": seed, "cpu": cpu_model()}
 
 
 def read_records(paths) -> list[dict]:

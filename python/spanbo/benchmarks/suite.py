@@ -43,6 +43,7 @@ import numpy as np  # noqa: E402
 
 from .. import __version__  # noqa: E402
 from ..doe import optimal_lhs  # noqa: E402
+from ..machine import cpu_model  # noqa: E402
 from .functions import PROBLEMS  # noqa: E402
 from .methods import METHODS, PACKAGES, VARIANTS  # noqa: E402
 
@@ -75,7 +76,7 @@ def initial_design(name: str, seed: int, initial: int = INITIAL):
 def run_one(name: str, method: str, seed: int, initial: int = INITIAL, iterations=None) -> dict:
     """One run of ``method`` on function ``name`` from seed ``seed``'s design: the record
     of its result (regret, best point, evaluations, wall and CPU time of the process,
-    library version)."""
+    the CPU's model, library version)."""
     p = PROBLEMS[name]
     iterations = iterations_for(p.dim) if iterations is None else iterations
     x0, y0, rng = initial_design(name, seed, initial)
@@ -112,6 +113,7 @@ def run_one(name: str, method: str, seed: int, initial: int = INITIAL, iteration
         "design_regret": p.regret(x0[int(np.argmin(y0))]),
         "wall_s": wall,
         "cpu_s": cpu,
+        "cpu": cpu_model(),
         "version": _version(method),
         "finished": datetime.now(UTC).isoformat(timespec="seconds"),
         **info,
