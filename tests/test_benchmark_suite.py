@@ -10,7 +10,7 @@ from scipy.optimize import minimize
 
 from spanbo.benchmarks import suite
 from spanbo.benchmarks.functions import PROBLEMS, SHIFT, ST_F, ST_X, eggholder
-from spanbo.machine import cpu_model
+from spanbo.provenance import cpu_model
 
 NAMES = list(PROBLEMS)
 

@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 from helpers import ROOT, killed_mid_run, optimize, spanbo
 
+from spanbo.provenance import cpu_model
+
 TIMING = {"wall_s", "started", "finished"}
 
 
@@ -73,6 +75,7 @@ def test_optimize_writes_history_config_and_figures(tmp_path):
     assert err[-1].startswith("8 figures drawn in ")
     meta = json.loads((out / "run.json").read_text())
     assert meta["sessions"][0]["versions"]["numpy"]
+    assert meta["sessions"][0]["cpu"] == cpu_model()  # beside every wall time of the run
     r = spanbo("report", out, "--json", check=True)
     summary = json.loads(r.stdout.strip().splitlines()[-1])
     assert summary["evaluations"] == 35 and summary["best_value"] > 0.19

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import os
-import platform
 import subprocess
 import sys
 import time
@@ -19,18 +18,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from ._solver import machine_probe
-
-
-def cpu_model() -> str:
-    """The CPU's model name (``lscpu``'s "Model name"), or the platform's processor."""
-    try:
-        with open("/proc/cpuinfo") as f:
-            for line in f:
-                if line.startswith("model name"):
-                    return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
+from .provenance import cpu_model
 
 
 def numpy_dgemm_rate(n: int = 1536, threads: int | None = None) -> float:

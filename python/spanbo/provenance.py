@@ -1,5 +1,5 @@
 """Provenance: the versions of spanbo, Python, the libraries and the flow solver, the
-host and the time, as run.json records them."""
+host, its CPU model and the time, as run.json records them."""
 
 from __future__ import annotations
 
@@ -26,6 +26,18 @@ def versions() -> dict[str, str]:
 
 def host() -> str:
     return socket.gethostname()
+
+
+def cpu_model() -> str:
+    """The CPU's model name (``lscpu``'s "Model name"), or the platform's processor."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
 
 
 def now() -> str:

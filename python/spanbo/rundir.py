@@ -30,7 +30,7 @@ from .loop import STATE_VERSION
 from .objectives import make_objective
 from .progress import DIR_NAME as PROGRESS_DIR
 from .progress import clear as clear_progress
-from .provenance import host, now, versions
+from .provenance import cpu_model, host, now, versions
 from .runlock import LOCK_NAME, Locked, RunLock
 
 
@@ -127,6 +127,7 @@ class RunDir:
                 "resumed": resumed,
                 "argv": sys.argv,
                 "host": host(),
+                "cpu": cpu_model(),
                 "versions": versions(),
             }
         )

@@ -30,9 +30,9 @@ limit_threads(1, keep=True)  # one thread per process unless told otherwise, bef
 
 import numpy as np  # noqa: E402
 
-from spanbo.machine import cpu_model  # noqa: E402
 from spanbo.mf_campaign import run_single_fidelity  # noqa: E402
 from spanbo.mf_loop import run_multi_fidelity  # noqa: E402
+from spanbo.provenance import cpu_model  # noqa: E402
 
 SF_FACTOR = 3
 

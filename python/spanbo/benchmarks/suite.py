@@ -43,7 +43,7 @@ import numpy as np  # noqa: E402
 
 from .. import __version__  # noqa: E402
 from ..doe import optimal_lhs  # noqa: E402
-from ..machine import cpu_model  # noqa: E402
+from ..provenance import cpu_model  # noqa: E402
 from .functions import PROBLEMS  # noqa: E402
 from .methods import METHODS, PACKAGES, VARIANTS  # noqa: E402
 
