@@ -115,7 +115,7 @@ def main() -> None:
 def optimize(config, out, workers, threads, max_evaluations, quiet, as_json):
     """Run the optimisation that CONFIG (TOML) describes. Without CONFIG: the study's
     campaign at the quick resolution (configs/paper-quick.toml), 35 flow simulations,
-    about half an hour on 2 idle cores, in runs/paper-quick."""
+    13 to 27 minutes on 2 idle cores (measured; README), in runs/paper-quick."""
     _commands().optimize(config, out, workers, threads, max_evaluations, quiet, as_json)
 
 
