@@ -209,7 +209,7 @@ def test_a_tiny_run_of_spanbo_through_the_runner(tmp_path, capsys):
 
 
 def test_the_suite_runs_spanbo_with_the_default_preset_and_with_the_seed_one():
-    from spanbo.benchmarks.methods import METHODS
+    from spanbo.benchmarks.methods import METHODS, VARIANTS
     from spanbo.config import from_dict
     from spanbo.loop import Optimizer
     from spanbo.objectives import Evaluation
@@ -217,7 +217,7 @@ def test_the_suite_runs_spanbo_with_the_default_preset_and_with_the_seed_one():
     p = PROBLEMS["six-hump-camel"]
     x0, y0, _ = suite.initial_design("six-hump-camel", 0, 6)
     seen = {}
-    for name in ("spanbo", "spanbo-seed", "spanbo-log-uniform", "spanbo-hedge-floor"):
+    for name in ("spanbo", "spanbo-seed", *VARIANTS):
         xs = []
 
         def evaluate(x, xs=xs):
@@ -230,6 +230,7 @@ def test_the_suite_runs_spanbo_with_the_default_preset_and_with_the_seed_one():
     assert seen["spanbo"][:2] == ("robust", {}) and seen["spanbo-seed"][:2] == ("seed", {})
     assert seen["spanbo-log-uniform"][:2] == ("robust", {"noise_prior": "log-uniform"})
     assert seen["spanbo-hedge-floor"][:2] == ("robust", {"hedge_floor": 1.0})
+    assert seen["spanbo-noise-1e-4"][:2] == ("robust", {"noise": 1e-4})
     # each is the project's optimiser with that preset (and keys), as a configuration
     # names it
     for name, (preset, variant, x) in seen.items():

@@ -17,7 +17,10 @@ All values are for minimisation. The peers' libraries are the ``bench`` extra
   with ``noise_prior = "log-uniform"`` (the noise by maximum likelihood, the length
   scales MAP); ``spanbo-hedge-floor``: ``robust`` with ``hedge_floor = 1`` (gain
   differences under one standard deviation of the observations do not decide the
-  hedge's draw, hedge.py). It maximises, so it is told -y.
+  hedge's draw, hedge.py); ``spanbo-noise-1e-3``, ``spanbo-noise-1e-4``: ``robust``
+  with the noise fixed at that many standard deviations of the (warped) observations
+  instead of fitted under its prior (``noise``), as for an objective known to be
+  deterministic. It maximises, so it is told -y.
 - ``skopt``: scikit-optimize ``gp_minimize(acq_func="gp_hedge", x0, y0,
   n_initial_points=0)``, its defaults otherwise.
 - ``bayes_opt``: bayesian-optimization's ``GPHedge`` over the nine members of
@@ -96,14 +99,22 @@ def run_spanbo_seed(bounds, x0, y0, iterations: int, seed: int, evaluate: Evalua
     return run_spanbo(bounds, x0, y0, iterations, seed, evaluate, method="seed")
 
 
-def run_spanbo_log_uniform(bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate) -> dict:
-    variant = {"noise_prior": "log-uniform"}
-    return run_spanbo(bounds, x0, y0, iterations, seed, evaluate, variant=variant)
+def robust_with(variant: dict) -> Callable:
+    """The adapter of ``robust`` with the optimizer keys ``variant`` set over it."""
+
+    def adapter(bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate) -> dict:
+        return run_spanbo(bounds, x0, y0, iterations, seed, evaluate, variant=variant)
+
+    return adapter
 
 
-def run_spanbo_hedge_floor(bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate) -> dict:
-    variant = {"hedge_floor": 1.0}
-    return run_spanbo(bounds, x0, y0, iterations, seed, evaluate, variant=variant)
+# variants of the default preset, measured when named (``--methods``), not by default
+ROBUST_VARIANTS = {
+    "spanbo-log-uniform": {"noise_prior": "log-uniform"},
+    "spanbo-hedge-floor": {"hedge_floor": 1.0},
+    "spanbo-noise-1e-3": {"noise": 1e-3},
+    "spanbo-noise-1e-4": {"noise": 1e-4},
+}
 
 
 def run_skopt(bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate) -> None:
@@ -220,24 +231,21 @@ def run_optuna(bounds, x0, y0, iterations: int, seed: int, evaluate: Evaluate) -
 METHODS: dict[str, Callable] = {
     "spanbo": run_spanbo,
     "spanbo-seed": run_spanbo_seed,
-    "spanbo-log-uniform": run_spanbo_log_uniform,
-    "spanbo-hedge-floor": run_spanbo_hedge_floor,
+    **{name: robust_with(keys) for name, keys in ROBUST_VARIANTS.items()},
     "skopt": run_skopt,
     "bayes_opt": run_bayes_opt,
     "botorch": run_botorch,
     "optuna": run_optuna,
 }
 
-# variants of a preset, measured when named (``--methods``), not by default
-VARIANTS = ("spanbo-log-uniform", "spanbo-hedge-floor")
+VARIANTS = tuple(ROBUST_VARIANTS)
 
 # the package each method needs (None: this project), for the version in each record
 # and the check that it is installed before a run starts
 PACKAGES = {
     "spanbo": None,
     "spanbo-seed": None,
-    "spanbo-log-uniform": None,
-    "spanbo-hedge-floor": None,
+    **dict.fromkeys(ROBUST_VARIANTS),
     "skopt": ("skopt", "scikit-optimize"),
     "bayes_opt": ("bayes_opt", "bayesian-optimization"),
     "botorch": ("botorch", "botorch"),
