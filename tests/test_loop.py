@@ -157,7 +157,13 @@ def test_cosine_distribution_over_seeds(margin):
 
 
 # The hedged proposals (member, point) on the cosine mixture, 20-point design + 4
-# iterations, seeds 0..2, from the optimiser before presets existed (commit d6c8fbe).
+# iterations, seeds 0..2, from the optimiser before presets existed (commit d6c8fbe, on
+# an AMD EPYC of family 25). The same members, and the same points to round-off: on
+# the CPU that recorded them they are equal bit for bit, but another CPU's BLAS kernels
+# and libm round differently, and an L-BFGS-B search's end point moves with that
+# rounding (by up to 3.7e-8 on an AMD EPYC of family 23; 1.5e-14 at the first proposal).
+# A change of the method moves a proposal by far more than the tolerance, or its member.
+SEED_METHOD_ROUNDOFF = 1e-6
 SEED_METHOD_COSINE = {
     0: [
         (2, (0.005182088702641284, 0.04083209288961365)),
@@ -191,7 +197,11 @@ def test_the_seed_preset_proposes_what_the_optimiser_did_before_presets(seed):
         }
     )
     got = [(m, x) for phase, m, x, _ in _drive(Optimizer(cfg), 24) if phase == "bo"]
-    assert got == SEED_METHOD_COSINE[seed]
+    want = SEED_METHOD_COSINE[seed]
+    assert [m for m, _ in got] == [m for m, _ in want]
+    np.testing.assert_allclose(
+        [x for _, x in got], [x for _, x in want], rtol=0, atol=SEED_METHOD_ROUNDOFF
+    )
 
 
 class _Shuffled:
