@@ -157,9 +157,9 @@ def test_cosine_distribution_over_seeds(margin):
 
 
 # The hedged proposals (member, point) on the cosine mixture, 20-point design + 4
-# iterations, seeds 0..2, from the optimiser before presets existed (commit d6c8fbe, on
-# an AMD EPYC of family 25). The same members, and the same points to round-off: on
-# the CPU that recorded them they are equal bit for bit, but another CPU's BLAS kernels
+# iterations, seeds 0..2, from the optimiser before presets existed (commit d6c8fbe).
+# The same members, and the same points to round-off: on the CPU that recorded them,
+# and on an Intel Xeon, they are equal bit for bit, but another CPU's BLAS kernels
 # and libm round differently, and an L-BFGS-B search's end point moves with that
 # rounding (by up to 3.7e-8 on an AMD EPYC of family 23; 1.5e-14 at the first proposal).
 # A change of the method moves a proposal by far more than the tolerance, or its member.
