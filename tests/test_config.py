@@ -148,7 +148,7 @@ def test_the_study_s_problems_default_to_the_seed_method_which_owns_the_defaults
     assert seed["hedge_floor"] == 0.0  # the method's normalisation of the gains
     assert set(seed) == {
         *("kernel", "ard", "prior_mean", "restarts", "noise", "margin_units", "eta", "memory"),
-        *("priors", "warp", "noise_prior", "hedge_floor"),
+        *("priors", "warp", "noise_prior", "length_prior", "hedge_floor"),
     }
     for kind in ("plate", "branin", "hartmann3", "hartmann6"):
         assert from_dict({"objective": {"kind": kind}}).optimizer.method == "seed"
@@ -196,6 +196,9 @@ def test_an_unknown_warp_is_refused_naming_the_key():
     assert _err({"optimizer": {"priors": "yes"}}).startswith("optimizer.priors:")
     assert _err({"optimizer": {"noise_prior": "flat"}}).startswith(
         "optimizer.noise_prior: must be 'low' or 'log-uniform'"
+    )
+    assert _err({"optimizer": {"length_prior": "tied"}}).startswith(
+        "optimizer.length_prior: must be 'independent' or 'shared'"
     )
 
 

@@ -100,6 +100,9 @@ def test_duplicate_points_fit_without_error():
         GPSettings(kernel="matern52", ard=True, priors=True),
         GPSettings(kernel="matern52", ard=True, priors=True, noise=0.01),
         GPSettings(kernel="matern52", ard=True, priors=True, noise_prior="log-uniform"),
+        GPSettings(kernel="matern52", ard=True, priors=True, length_prior="shared"),
+        GPSettings(kernel="se", ard=True, priors=True, length_prior="shared", noise=0.01),
+        GPSettings(kernel="matern52", priors=True, length_prior="shared"),
     ],
 )
 def test_the_map_objective_and_its_gradient_match_finite_differences(settings):
@@ -118,8 +121,12 @@ def test_the_map_objective_and_its_gradient_match_finite_differences(settings):
         assert np.allclose(g, fd, rtol=1e-4, atol=1e-4), (g, fd)
         # the penalty is the negative log density of the priors, by hand
         nl = 3 if settings.ard else 1
-        loc = np.sqrt(2.0) + 0.5 * np.log(3)
-        pen = 0.5 * np.sum((theta[:nl] - loc) ** 2) / 3.0
+        e = theta[:nl] - (np.sqrt(2.0) + 0.5 * np.log(3))
+        if settings.ard and settings.length_prior == "shared":
+            # jointly normal about the common level: covariance 1 I + 3 11^T
+            pen = 0.5 * e @ np.linalg.solve(np.eye(3) + 3.0 * np.ones((3, 3)), e)
+        else:
+            pen = 0.5 * np.sum(e**2) / 3.0
         if settings.noise is None and settings.noise_prior == "low":
             pen += 0.5 * (2.0 * theta[-1] + 10.0) ** 2
         assert f - ml._neg_lml(theta, u, z)[0] == pytest.approx(pen, rel=1e-12)
@@ -148,6 +155,31 @@ def test_a_log_uniform_noise_prior_finds_the_noise_of_noisy_data():
 def test_an_unknown_noise_prior_is_refused():
     with pytest.raises(ValueError, match="unknown noise prior 'flat'"):
         GaussianProcess(np.array([[0.0, 1.0]]), GPSettings(noise_prior="flat"))
+    with pytest.raises(ValueError, match="unknown length prior 'tied'"):
+        GaussianProcess(np.array([[0.0, 1.0]]), GPSettings(length_prior="tied"))
+
+
+def test_the_shared_length_prior_is_the_level_integrated_out():
+    # -log p(t) of t = log l ~ N(level 1, I) with level ~ N(loc, 3), integrated over the
+    # level numerically, against the closed form, up to the same constant at two points
+    from scipy.integrate import quad
+    from scipy.stats import norm
+
+    gp = GaussianProcess(
+        np.array([[0.0, 1.0]] * 4), GPSettings(ard=True, priors=True, length_prior="shared")
+    )
+    loc = np.sqrt(2.0) + 0.5 * np.log(4)
+
+    def by_quadrature(t):
+        f = lambda v: np.prod(norm.pdf(t, v, 1.0)) * norm.pdf(v, loc, np.sqrt(3.0))  # noqa: E731
+        return -np.log(quad(f, loc - 30, loc + 30, epsabs=0, epsrel=1e-12, limit=200)[0])
+
+    a = np.array([0.1, -1.2, 2.0, 0.4])
+    b = np.array([1.5, 1.4, -0.3, 3.1])
+    theta = lambda t: np.concatenate([t, [0.0, np.log(1e-2)]])  # noqa: E731
+    # the noise prior is the same at both points and cancels in the difference
+    closed = gp.neg_log_prior(theta(b))[0] - gp.neg_log_prior(theta(a))[0]
+    assert closed == pytest.approx(by_quadrature(b) - by_quadrature(a), rel=1e-9)
 
 
 def test_pair_squares_give_the_scaled_distances_and_follow_the_inputs():

@@ -32,7 +32,7 @@ from .extras import missing_library
 from .history import is_reserved
 from .mf_design import design_cost
 from .objectives import KINDS, MULTI_FIDELITY
-from .settings import NOISE_PRIORS, GPSettings, MaximiserSettings
+from .settings import LENGTH_PRIORS, NOISE_PRIORS, GPSettings, MaximiserSettings
 
 _SEED = PRESETS[SEED_METHOD]
 
@@ -166,6 +166,7 @@ class OptimizerConfig:
     priors: bool = _SEED["priors"]  # MAP with the GP's priors instead of ML-II
     warp: str = _SEED["warp"]  # output warp before standardisation: none or yeo-johnson
     noise_prior: str = _SEED["noise_prior"]  # under priors: low or log-uniform
+    length_prior: str = _SEED["length_prior"]  # under priors with ARD: independent or shared
     margin_units: str = _SEED["margin_units"]
     eta: float = _SEED["eta"]
     memory: float = _SEED["memory"]
@@ -188,6 +189,7 @@ class OptimizerConfig:
             priors=self.priors,
             warp=self.warp,
             noise_prior=self.noise_prior,
+            length_prior=self.length_prior,
         )
 
     def max_settings(self) -> MaximiserSettings:
@@ -212,6 +214,11 @@ class OptimizerConfig:
             self.noise_prior in NOISE_PRIORS,
             f"{p}.noise_prior",
             "must be " + " or ".join(repr(v) for v in NOISE_PRIORS),
+        )
+        _check(
+            self.length_prior in LENGTH_PRIORS,
+            f"{p}.length_prior",
+            "must be " + " or ".join(repr(v) for v in LENGTH_PRIORS),
         )
         _check(
             0 <= self.noise <= MAX_NOISE,

@@ -18,7 +18,12 @@ objective better than BoTorch's N(-4, 1), which smooths narrow peaks away (L-BFG
 with analytic gradients, several restarts). ``noise_prior = "log-uniform"`` drops the
 noise's prior (flat in log sigma over its bounds), for a noisy objective: under the
 low prior the fitted noise of a noisy one stays at that mode (README, Benchmark
-suite). The Cholesky factor is computed with jitter
+suite). ``length_prior = "shared"`` (with ARD) puts that length-scale prior on the
+length scales' common level instead, log l_bar ~ N(sqrt(2) + log(d) / 2, 3), and lets
+each deviate from it, log l_d - log l_bar ~ N(0, 1): the level integrated out, the log
+length scales are jointly normal with covariance I + 3 11^T, so that a dimension is
+made much longer or shorter than the others only when the data ask for it (an
+isotropic kernel is its limit of no deviation). The Cholesky factor is computed with jitter
 escalation; no matrix is ever inverted.
 
 With an output warp the GP models the warped observations; ``predict`` and
@@ -37,7 +42,7 @@ from scipy.linalg import LinAlgError
 from scipy.optimize import minimize
 
 from .linalg import cho_solve_lower, cholesky_lower, solve_lower
-from .settings import NOISE_PRIORS, GPSettings
+from .settings import LENGTH_PRIORS, NOISE_PRIORS, GPSettings
 from .warping import OutputWarp
 
 SQRT5 = np.sqrt(5.0)
@@ -52,6 +57,9 @@ NOISE_BOUNDS = (1e-5, 1.0)
 # NOISE_PRIOR_SCALE^2)
 LENGTH_PRIOR_LOC = float(np.sqrt(2.0))
 LENGTH_PRIOR_SCALE = float(np.sqrt(3.0))
+# ``length_prior = "shared"``: the prior above on the common level, and this standard
+# deviation of each log length scale about it
+LENGTH_DEVIATION_SCALE = 1.0
 NOISE_PRIOR_LOC = -10.0
 NOISE_PRIOR_SCALE = 1.0
 WARPS = ("none", "yeo-johnson")
@@ -144,6 +152,8 @@ class GaussianProcess:
             raise ValueError(f"unknown warp {self.settings.warp!r}")
         if self.settings.noise_prior not in NOISE_PRIORS:
             raise ValueError(f"unknown noise prior {self.settings.noise_prior!r}")
+        if self.settings.length_prior not in LENGTH_PRIORS:
+            raise ValueError(f"unknown length prior {self.settings.length_prior!r}")
         self.dim = len(self.bounds)
         self.hyper: Hyper | None = None
         self._pairs = PairSquares()
@@ -211,13 +221,19 @@ class GaussianProcess:
         loc = LENGTH_PRIOR_LOC + 0.5 * np.log(self.dim)
         t = np.asarray(theta, dtype=float)
         grad = np.zeros_like(t)
-        dl = (t[:nl] - loc) / LENGTH_PRIOR_SCALE**2
-        pen = 0.5 * float(np.sum((t[:nl] - loc) ** 2)) / LENGTH_PRIOR_SCALE**2
-        grad[:nl] = dl
+        e = t[:nl] - loc
+        if nl > 1 and self.settings.length_prior == "shared":
+            # covariance D I + S 11^T: its inverse is (I - c 11^T) / D, c = S / (D + nl S)
+            dev, lev = LENGTH_DEVIATION_SCALE**2, LENGTH_PRIOR_SCALE**2
+            c = lev / (dev + nl * lev)
+            grad[:nl] = (e - c * e.sum()) / dev
+        else:
+            grad[:nl] = e / LENGTH_PRIOR_SCALE**2
+        pen = 0.5 * float(e @ grad[:nl])
         if self.settings.noise is None and self.settings.noise_prior == "low":
-            e = 2.0 * t[nl + 1] - NOISE_PRIOR_LOC  # log sn^2 - loc
-            pen += 0.5 * e * e / NOISE_PRIOR_SCALE**2
-            grad[nl + 1] = 2.0 * e / NOISE_PRIOR_SCALE**2
+            en = 2.0 * t[nl + 1] - NOISE_PRIOR_LOC  # log sn^2 - loc
+            pen += 0.5 * en * en / NOISE_PRIOR_SCALE**2
+            grad[nl + 1] = 2.0 * en / NOISE_PRIOR_SCALE**2
         return pen, grad
 
     def _theta_bounds(self) -> list[tuple[float, float]]:

@@ -10,6 +10,9 @@ from dataclasses import dataclass
 # the noise prior under ``priors``: "low", gp.py's log-normal; "log-uniform", flat in
 # log sigma_n over the noise bounds (the noise by maximum likelihood, the length scales MAP)
 NOISE_PRIORS = ("low", "log-uniform")
+# the length scales' prior under ``priors`` with ARD: "independent", gp.py's log-normal
+# on each; "shared", the same log-normal on their common level and each deviating from it
+LENGTH_PRIORS = ("independent", "shared")
 
 
 @dataclass(frozen=True)
@@ -26,6 +29,7 @@ class GPSettings:
     priors: bool = False  # MAP with the priors above instead of ML-II
     warp: str = "none"  # output warp: "none" or "yeo-johnson"
     noise_prior: str = "low"  # under priors: "low" or "log-uniform" (NOISE_PRIORS)
+    length_prior: str = "independent"  # under priors with ARD: LENGTH_PRIORS
 
 
 @dataclass(frozen=True)

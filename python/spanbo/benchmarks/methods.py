@@ -20,7 +20,10 @@ All values are for minimisation. The peers' libraries are the ``bench`` extra
   hedge's draw, hedge.py); ``spanbo-noise-1e-3``, ``spanbo-noise-1e-4``: ``robust``
   with the noise fixed at that many standard deviations of the (warped) observations
   instead of fitted under its prior (``noise``), as for an objective known to be
-  deterministic. It maximises, so it is told -y.
+  deterministic; ``spanbo-shared-length``: ``robust`` with ``length_prior =
+  "shared"`` (the length-scale prior on their common level, each length scale
+  deviating from it, gp.py); ``spanbo-iso``: ``robust`` with one length scale
+  (``ard = false``). It maximises, so it is told -y.
 - ``skopt``: scikit-optimize ``gp_minimize(acq_func="gp_hedge", x0, y0,
   n_initial_points=0)``, its defaults otherwise.
 - ``bayes_opt``: bayesian-optimization's ``GPHedge`` over the nine members of
@@ -114,6 +117,8 @@ ROBUST_VARIANTS = {
     "spanbo-hedge-floor": {"hedge_floor": 1.0},
     "spanbo-noise-1e-3": {"noise": 1e-3},
     "spanbo-noise-1e-4": {"noise": 1e-4},
+    "spanbo-shared-length": {"length_prior": "shared"},
+    "spanbo-iso": {"ard": False},
 }
 
 
