@@ -1,6 +1,7 @@
 """Parallel evaluations: a local process pool and a real Dask LocalCluster, with
 workers killed in the middle of an evaluation."""
 
+import json
 import os
 import signal
 import sys
@@ -292,6 +293,9 @@ def test_parallel_benchmark_factors_multiply_to_its_speed_up(tmp_path, monkeypat
     assert res["speed_up"] == pytest.approx(product, rel=1e-12)
     assert res["design_points"] == 4  # the same initial design in both runs
     assert 0 < res["occupancy_1"] <= 1 and 0 < res["occupancy_2"] <= 1
+    from spanbo.provenance import cpu_model
+
+    assert json.loads((out / "workers2.json").read_text())["cpu"] == cpu_model()
     # a second benchmark into the same OUT refuses rather than overwrite
     before = (out / "workers1.json").read_text()
     with pytest.raises(SystemExit) as stop:

@@ -44,7 +44,7 @@ from spanbo.config import from_dict  # noqa: E402
 from spanbo.durable import write_atomic  # noqa: E402
 from spanbo.executors import make_executor  # noqa: E402
 from spanbo.history import as_float, read_rows  # noqa: E402
-from spanbo.provenance import versions  # noqa: E402
+from spanbo.provenance import cpu_model, versions  # noqa: E402
 
 
 def run(raw: dict, workers: int, threads: int, out: Path) -> tuple[float, object]:
@@ -192,6 +192,7 @@ def main() -> None:
             "best_value": res.best_value,
             "best_x": res.best_x,
             "cores": os.cpu_count(),
+            "cpu": cpu_model(),
             "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "versions": versions(),
         }
