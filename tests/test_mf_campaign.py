@@ -85,7 +85,7 @@ class NewestFirst:
     def __init__(self):
         self.jobs, self.count, self.depths = {}, 0, []
 
-    def submit(self, objective, x):
+    def submit(self, objective, x, progress=None):
         self.count += 1
         self.jobs[self.count] = (objective, x)
         self.depths.append((len(self.jobs), objective.level))

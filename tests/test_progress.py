@@ -14,6 +14,7 @@ from spanbo import defaults
 from spanbo.campaign import Campaign
 from spanbo.config import from_dict
 from spanbo.executors import InlineExecutor, ProcessExecutor
+from spanbo.objectives.analytic import ForresterMF
 from spanbo.objectives.base import Evaluation, Objective
 from spanbo.progress import Board, ProgressFile, meter, path_of, read
 
@@ -70,6 +71,30 @@ def test_the_meter_shows_the_time_left_at_the_measured_rate():
     assert "no update for" in meter("#22", stale, now, now)
 
 
+class ReportWatcher:
+    """`spanbo report` of ``out`` every 0.25 s in a thread, until ``stop()``."""
+
+    def __init__(self, out):
+        from spanbo.report import report_run
+
+        self.seen: list[str] = []
+        self._stop = threading.Event()
+
+        def watch():
+            while not self._stop.wait(0.25):
+                try:
+                    self.seen.append(report_run(out)[0])
+                except Exception:  # noqa: BLE001 - the directory is being created
+                    pass
+
+        self._thread = threading.Thread(target=watch)
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join()
+
+
 def _cfg(workers: int, initial: int):
     return from_dict(
         {
@@ -89,8 +114,6 @@ def test_every_evaluation_in_flight_has_a_line_in_the_log_and_in_report(
 ):
     """workers = 1 evaluates in the driver's own thread; 2, in spawned pool workers
     whose progress reaches the driver through the run directory."""
-    from spanbo.report import report_run
-
     monkeypatch.setattr(defaults, "PROGRESS_LOG_S", 0.3)
     monkeypatch.setattr(defaults, "PROGRESS_POLL_S", 0.1)
     log = io.StringIO()  # not a terminal: periodic lines
@@ -98,24 +121,13 @@ def test_every_evaluation_in_flight_has_a_line_in_the_log_and_in_report(
     out = tmp_path / "run"
     camp = Campaign(_cfg(workers, initial=2 * workers), out, progress=True)
     camp.objective = Stepping(steps=12, dt=0.1)
-    reports: list[str] = []
-    stop = threading.Event()
-
-    def watch():
-        while not stop.wait(0.25):
-            try:
-                reports.append(report_run(out)[0])
-            except Exception:  # noqa: BLE001 - the directory is being created
-                pass
-
-    w = threading.Thread(target=watch)
-    w.start()
+    watcher = ReportWatcher(out)
     try:
         ex = InlineExecutor() if workers == 1 else ProcessExecutor(2, 1)
         res = camp.run(ex)
     finally:
-        stop.set()
-        w.join()
+        watcher.stop()
+    reports = watcher.seen
     assert res.evaluations == 2 * workers
     lines = [ln for ln in log.getvalue().splitlines() if ln.startswith("progress: ")]
     for eid in range(2 * workers):
@@ -131,6 +143,58 @@ def test_every_evaluation_in_flight_has_a_line_in_the_log_and_in_report(
     assert seen, "report never showed an evaluation in flight with its steps"
     assert any("in flight: evaluation" in r and "steps [" in r for r in seen)
     assert not list((out / "progress").iterdir())  # every file removed at its end
+
+
+class SteppingLevel(Stepping):
+    """A level of the Forrester pair, reached in steps as ``Stepping``'s problem."""
+
+    names = ("x",)
+    default_bounds = ((0.0, 1.0),)
+
+    def __init__(self, level: int, steps: int = 12, dt: float = 0.1):
+        super().__init__(steps, dt)
+        self.level = level
+
+    def __call__(self, x, progress=None):
+        super().__call__({"x1": 0.0, "x2": 0.0}, progress)
+        return Evaluation(float(ForresterMF.f_level(self.level, np.array([[x["x"]]]))[0]))
+
+
+def test_a_multi_fidelity_campaign_has_the_same_progress_lines(tmp_path, monkeypatch):
+    """An evaluation of any level in flight has its line in a log (a level's runs can
+    take hours), and its file is gone when it ends."""
+    from spanbo.mf_campaign import MFCampaign
+
+    monkeypatch.setattr(defaults, "PROGRESS_LOG_S", 0.3)
+    monkeypatch.setattr(defaults, "PROGRESS_POLL_S", 0.1)
+    log = io.StringIO()
+    monkeypatch.setattr("sys.stderr", log)
+    cfg = from_dict(
+        {
+            "seed": 2,
+            "objective": {"kind": "forrester-mf"},
+            "optimizer": {"max_evaluations": 3},
+            "plots": {"enabled": False},
+            "fidelity": {"levels": ["low", "high"], "budget": 5, "cost": "prior"},
+        }
+    )
+    out = tmp_path / "run"
+    camp = MFCampaign(cfg, out, progress=True)
+    camp.objectives = [SteppingLevel(0), SteppingLevel(1)]
+    reports = ReportWatcher(out)
+    try:
+        res = camp.run(InlineExecutor())
+    finally:
+        reports.stop()
+    assert res.evaluations == 3
+    assert any("in flight: evaluation" in r and "/12 steps [" in r for r in reports.seen)
+    lines = [ln for ln in log.getvalue().splitlines() if ln.startswith("progress: ")]
+    for eid in range(3):
+        mine = [ln for ln in lines if ln.startswith(f"progress: #{eid} ")]
+        assert mine, f"no progress line for evaluation {eid}:\n{log.getvalue()}"
+        assert any("/12 steps" in ln and "<" in ln for ln in mine), mine
+        assert all(" low " in ln or " high " in ln for ln in mine), mine
+    assert not list((out / "progress").iterdir())
 
 
 def test_the_driver_removes_what_a_dead_worker_left(tmp_path):

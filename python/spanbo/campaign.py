@@ -7,11 +7,8 @@ from __future__ import annotations
 
 import json
 import sys
-import tempfile
 import time
 from pathlib import Path
-
-from tqdm import tqdm
 
 from .config import Config, ConfigError
 from .executors import make_executor
@@ -19,7 +16,7 @@ from .history import History, as_float, columns
 from .loop import Optimizer, Proposal
 from .objectives import Evaluation, make_objective
 from .problem import configure
-from .progress import Board, path_of
+from .progress import Feed, label
 from .provenance import now
 from .result import Result, record
 from .rundir import RunDir, reconcile, write_text
@@ -116,8 +113,7 @@ class Campaign:
         # runs), kept in state.json so that a resumed run does not evaluate them again
         self._arrived: dict[int, Evaluation] = {}
         self._opened = False
-        self._board = None
-        self._progress_dir: Path | None = self.out.progress.resolve() if self.out else None
+        self._feed = Feed(None, False)
 
     # -- persistence ---------------------------------------------------------------
     def _save(self) -> None:
@@ -244,24 +240,29 @@ class Campaign:
                 self._opened = False
 
     def _run(self, executor, t0: float) -> Result:
-        bar = None
-        tmp_progress = None
-        if self.progress:
-            bar = tqdm(
-                total=max(self.total(), self.opt.n_evaluated),
-                initial=self.opt.n_evaluated,
-                unit="eval",
-                dynamic_ncols=True,
-                file=sys.stderr,
-                leave=False,
-                disable=None,  # no bar when stderr is not a terminal
+        self._feed = Feed(
+            self.out.progress if self.out else None,
+            self.progress,
+            total=max(self.total(), self.opt.n_evaluated),
+            initial=self.opt.n_evaluated,
+        )
+        with self._feed as feed:
+            try:
+                self._loop(executor, t0, feed.bar)
+            finally:
+                executor.shutdown()
+        if self.opt.initial_remaining == 0 and not len(self.opt.data()[1]):
+            obs = self.opt.s.observations
+            first = next((r["error"] for r in self.rows if r.get("error")), "")
+            where = f"; see {self.out.history}" if self.out else ""
+            raise ConfigError(
+                f"objective: all {len(obs)} evaluations of the initial design failed"
+                + (f", the first with: {first[:300]}" if first else "")
+                + where
             )
-            if self._progress_dir is None:  # no run directory: the files live meanwhile
-                tmp_progress = tempfile.TemporaryDirectory(prefix="spanbo-progress-")
-                self._progress_dir = Path(tmp_progress.name)
-            self._board = Board(self._progress_dir, file=sys.stderr).start()
-        if self._progress_dir is not None:
-            self._progress_dir.mkdir(parents=True, exist_ok=True)
+        return self._result(time.time() - t0)
+
+    def _loop(self, executor, t0: float, bar) -> None:
         ordered = self.cfg.executor.order == "proposal"
         # in proposal order a free worker may start an initial-design point before it
         # is due (no result changes it), unless a target could stop the design early:
@@ -303,46 +304,22 @@ class Campaign:
             while ordered and len(self.opt.pending) < cap and self._stop_asking(t0) is None:
                 queue.append(ask())
 
-        try:
+        schedule()
+        self._tell_ready(ordered, schedule, bar)
+        while True:
             schedule()
+            fill()
+            if not in_flight:
+                break
+            for handle, ev in executor.wait_any(list(in_flight)):
+                p = in_flight.pop(handle)
+                self._arrive(p, ev)
             self._tell_ready(ordered, schedule, bar)
-            while True:
-                schedule()
-                fill()
-                if not in_flight:
-                    break
-                for handle, ev in executor.wait_any(list(in_flight)):
-                    p = in_flight.pop(handle)
-                    self._arrive(p, ev)
-                self._tell_ready(ordered, schedule, bar)
-        finally:
-            if self._board is not None:
-                self._board.stop()
-                self._board = None
-            if bar is not None:
-                bar.close()
-            executor.shutdown()
-            if tmp_progress is not None:
-                tmp_progress.cleanup()
-                self._progress_dir = None
-        if self.opt.initial_remaining == 0 and not len(self.opt.data()[1]):
-            obs = self.opt.s.observations
-            first = next((r["error"] for r in self.rows if r.get("error")), "")
-            where = f"; see {self.out.history}" if self.out else ""
-            raise ConfigError(
-                f"objective: all {len(obs)} evaluations of the initial design failed"
-                + (f", the first with: {first[:300]}" if first else "")
-                + where
-            )
-        return self._result(time.time() - t0)
 
     def _arrive(self, p: Proposal, ev: Evaluation) -> None:
         """An evaluation came back: off the progress display, its file gone (its worker
         removes it, unless the worker died)."""
-        if self._board is not None:
-            self._board.remove(p.id)
-        if self._progress_dir is not None:
-            path_of(self._progress_dir, p.id).unlink(missing_ok=True)
+        self._feed.arrived(p.id)
         self._arrived[p.id] = ev
 
     def _tell_ready(self, ordered: bool, schedule, bar) -> None:
@@ -363,12 +340,7 @@ class Campaign:
     def _submit(self, executor, p: Proposal):
         self._started.setdefault(p.id, now())
         x = dict(zip(self.cfg.names, p.x, strict=True))
-        path = None
-        if self._progress_dir is not None:
-            path = str(path_of(self._progress_dir, p.id))
-        if self._board is not None:
-            pt = " ".join(f"{k}={v:.4g}" for k, v in x.items())
-            self._board.add(p.id, f"#{p.id} {pt}")
+        path = self._feed.submitted(p.id, f"#{p.id} {label(x)}")
         return executor.submit(self.objective, x, path)
 
     def _result(self, wall: float) -> Result:

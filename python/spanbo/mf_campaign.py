@@ -26,13 +26,11 @@ campaign.py around mf_loop.MultiFidelityOptimizer, for a config with ``[fidelity
 from __future__ import annotations
 
 import json
-import sys
 import time
 from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
 from .acquisition import portfolio
 from .campaign import Campaign, as_text, evaluation_row, show_line
@@ -41,6 +39,7 @@ from .executors import InlineExecutor
 from .history import History, as_float, columns
 from .mf_loop import MFProposal, MultiFidelityOptimizer, problem_result, single_fidelity_initial
 from .objectives import MULTI_FIDELITY, Evaluation, Objective, make_objective
+from .progress import Feed, label
 from .provenance import now
 from .result import Result
 from .rundir import RunDir, reconcile, write_text
@@ -162,6 +161,7 @@ class MFCampaign:
         self._started: dict[int, str] = {}
         self._opened = False
         self._t0 = time.time()
+        self._feed = Feed(None, False)
 
     # -- persistence ---------------------------------------------------------------
     def state(self) -> dict:
@@ -298,42 +298,16 @@ class MFCampaign:
         return p
 
     def _run(self, executor, t0: float) -> MFResult:
-        bar = None
-        if self.progress:
-            bar = tqdm(
-                initial=len(self.opt.s.observations),
-                unit="eval",
-                dynamic_ncols=True,
-                file=sys.stderr,
-                leave=False,
-                disable=None,
-            )
-        in_flight: dict = {}
-        resubmit = sorted(self.opt.s.pending.values(), key=lambda p: p.id)
-        self._set_costs()
-        try:
-            while True:
-                while resubmit and len(in_flight) < executor.capacity:
-                    p = resubmit.pop(0)
-                    in_flight[self._submit(executor, p)] = p
-                while (
-                    not resubmit
-                    and len(in_flight) < executor.capacity
-                    and self._stop_asking(t0) is None
-                    and not (self._no_data() and in_flight)
-                ):
-                    p = self._ask()
-                    if p is None:
-                        break
-                    in_flight[self._submit(executor, p)] = p
-                if not in_flight:
-                    break
-                for handle, ev in executor.wait_any(list(in_flight)):
-                    self._finish_one(in_flight.pop(handle), ev, bar)
-        finally:
-            if bar is not None:
-                bar.close()
-            executor.shutdown()
+        self._feed = Feed(
+            self.out.progress if self.out else None,
+            self.progress,
+            initial=len(self.opt.s.observations),
+        )
+        with self._feed as feed:
+            try:
+                self._loop(executor, t0, feed.bar)
+            finally:
+                executor.shutdown()
         if self._no_data():
             first = next((r["error"] for r in self.rows if r.get("error")), "")
             where = f"; see {self.out.history}" if self.out else ""
@@ -344,10 +318,36 @@ class MFCampaign:
             )
         return self._result(time.time() - t0)
 
+    def _loop(self, executor, t0: float, bar) -> None:
+        in_flight: dict = {}
+        resubmit = sorted(self.opt.s.pending.values(), key=lambda p: p.id)
+        self._set_costs()
+        while True:
+            while resubmit and len(in_flight) < executor.capacity:
+                p = resubmit.pop(0)
+                in_flight[self._submit(executor, p)] = p
+            while (
+                not resubmit
+                and len(in_flight) < executor.capacity
+                and self._stop_asking(t0) is None
+                and not (self._no_data() and in_flight)
+            ):
+                p = self._ask()
+                if p is None:
+                    break
+                in_flight[self._submit(executor, p)] = p
+            if not in_flight:
+                break
+            for handle, ev in executor.wait_any(list(in_flight)):
+                p = in_flight.pop(handle)
+                self._feed.arrived(p.id)
+                self._finish_one(p, ev, bar)
+
     def _submit(self, executor, p: MFProposal):
         self._started[p.id] = now()
         x = dict(zip(self.cfg.names, p.x, strict=True))
-        return executor.submit(self.objectives[p.level], x)
+        path = self._feed.submitted(p.id, f"#{p.id} {self.levels[p.level]} {label(x)}")
+        return executor.submit(self.objectives[p.level], x, path)
 
     def _result(self, wall: float) -> MFResult:
         self._set_costs()

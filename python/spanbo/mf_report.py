@@ -10,7 +10,7 @@ from pathlib import Path
 
 from .config import Config
 from .mf_campaign import level_costs, make_mf_optimizer, summarise
-from .rundir import checkpoint_note, checkpoints
+from .rundir import checkpoints, in_flight_line
 
 
 def optimizer_of(cfg: Config, state: dict):
@@ -87,12 +87,11 @@ def report_mf_run(path: Path, cfg: Config, rows: list[dict], state: dict) -> tup
         dict(id=p["id"], fidelity=levels[p["level"]], x=dict(zip(names, p["x"], strict=True)))
         for p in pending
     ]
-    for p, prog in zip(pending, checkpoints(cfg, path, pending), strict=True):
+    items = zip(pending, checkpoints(cfg, path, pending), summary["in_flight"], strict=True)
+    for p, prog, item in items:
         px = ", ".join(f"{n} = {v:.4g}" for n, v in zip(names, p["x"], strict=True))
         line = f"in flight: evaluation {p['id']} ({p['phase']}) at {levels[p['level']]}, {px}"
-        if prog is not None:
-            line += checkpoint_note(prog)
-        lines.append(line)
+        lines.append(in_flight_line(path, int(p["id"]), line, prog, item))
     lines.append("")
     width = max(8, *(len(lev) for lev in levels))
     lines.append(

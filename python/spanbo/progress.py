@@ -17,6 +17,7 @@ from __future__ import annotations
 import json
 import os
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -210,3 +211,83 @@ def _columns(file) -> int:
         return max(40, os.get_terminal_size(file.fileno()).columns - 1)
     except (OSError, ValueError, AttributeError):
         return 100
+
+
+def label(x: dict) -> str:
+    """A point as the progress lines name it: ``A=0.836 k=0.557``."""
+    return " ".join(f"{k}={v:.4g}" for k, v in x.items())
+
+
+class Feed:
+    """The driver's side of a campaign's progress, one for the single- and the
+    multi-fidelity campaign: the bar of evaluations done (on a terminal only), the
+    progress directory the workers write to (the run's, or a temporary one without a
+    run directory) and the :class:`Board` of the evaluations in flight. Off
+    (``enabled`` false), it hands out no progress file and draws nothing.
+
+    Use as a context manager around the campaign's loop: ``submitted(id, label)``
+    when an evaluation is handed out (the path its worker writes to, or None),
+    ``arrived(id)`` when it comes back (its file gone: its worker removes it, unless
+    the worker died)."""
+
+    def __init__(
+        self, directory: Path | None, enabled: bool, total: int | None = None, initial: int = 0
+    ):
+        self.enabled = bool(enabled)
+        self.directory = Path(directory).resolve() if directory is not None else None
+        self.total, self.initial = total, int(initial)
+        self.bar = None
+        self._board: Board | None = None
+        self._tmp = None
+
+    def __enter__(self) -> Feed:
+        if self.enabled:
+            self.bar = tqdm(
+                total=self.total,
+                initial=self.initial,
+                unit="eval",
+                dynamic_ncols=True,
+                file=sys.stderr,
+                leave=False,
+                disable=None,  # no bar when stderr is not a terminal
+            )
+            if self.directory is None:  # no run directory: the files live meanwhile
+                self._tmp = tempfile.TemporaryDirectory(prefix="spanbo-progress-")
+                self.directory = Path(self._tmp.name)
+            self._board = Board(self.directory, file=sys.stderr).start()
+        if self.directory is not None:
+            self.directory.mkdir(parents=True, exist_ok=True)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._board is not None:
+            self._board.stop()
+            self._board = None
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+        if self._tmp is not None:
+            self._tmp.cleanup()
+            self._tmp = None
+            self.directory = None
+
+    def submitted(self, eid: int, label: str) -> str | None:
+        if self._board is not None:
+            self._board.add(eid, label)
+        return str(path_of(self.directory, eid)) if self.directory is not None else None
+
+    def arrived(self, eid: int) -> None:
+        if self._board is not None:
+            self._board.remove(eid)
+        if self.directory is not None:
+            path_of(self.directory, eid).unlink(missing_ok=True)
+
+
+def live_line(directory: Path, eid: int, now: float) -> tuple[dict | None, str | None]:
+    """`spanbo report`'s second line for an evaluation in flight: its progress record
+    and meter, or (None, None) without a progress file."""
+    rec = read(path_of(directory, eid))
+    if rec is None:
+        return None, None
+    since = float(rec.get("started", now))
+    return rec, meter(f"#{eid}", rec, since, now, ncols=100)

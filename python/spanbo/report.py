@@ -4,17 +4,13 @@ files) and all evaluations."""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
 
 from .loop import Surrogate
 from .mf_report import report_mf_run
-from .progress import DIR_NAME as PROGRESS_DIR
-from .progress import meter, path_of
-from .progress import read as read_progress
-from .rundir import checkpoint_note, checkpoints, load_run, summary_array
+from .rundir import checkpoints, in_flight_line, load_run, summary_array
 
 
 def _hours(seconds: float) -> str:
@@ -73,13 +69,11 @@ def report_run(path: Path) -> tuple[str, dict]:
         dict(id=p["id"], x=dict(zip(names, p["x"], strict=True))) for p in pending
     ]
     progress = checkpoints(cfg, path, pending)
-    now = time.time()
     first = min((int(p["id"]) for p in pending), default=None)
     for p, prog, item in zip(pending, progress, summary["in_flight"], strict=True):
         px = ", ".join(f"{n} = {v:.4g}" for n, v in zip(names, p["x"], strict=True))
         line = f"in flight: evaluation {p['id']} ({p['phase']}) at {px}"
         done = arrived.get(int(p["id"]))
-        live = read_progress(path_of(Path(path) / PROGRESS_DIR, p["id"]))
         if done is not None:
             value = "failed" if done["status"] != "ok" else f"{done['value']:.6g}"
             lines.append(
@@ -88,14 +82,7 @@ def report_run(path: Path) -> tuple[str, dict]:
             )
             item["finished"] = True
             continue
-        if live is not None:
-            item["progress"] = {k: live.get(k) for k in ("step", "total", "time", "rate")}
-            since = float(live.get("started", now))
-            lines.append(f"{line}\n  " + meter(f"#{p['id']}", live, since, now, ncols=100))
-            continue
-        if prog is not None:
-            line += checkpoint_note(prog)
-        lines.append(line)
+        lines.append(in_flight_line(path, int(p["id"]), line, prog, item))
     lines.append("")
     head = (
         f"{'id':>4} {'phase':>7} {'it':>3} "

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +31,7 @@ from .loop import STATE_VERSION
 from .objectives import make_objective
 from .progress import DIR_NAME as PROGRESS_DIR
 from .progress import clear as clear_progress
+from .progress import live_line
 from .provenance import cpu_model, host, now, versions
 from .runlock import LOCK_NAME, Locked, RunLock
 
@@ -312,6 +314,17 @@ def checkpoint_note(prog: dict) -> str:
         + f" (t = {prog['time']:.2f}) at its last checkpoint, "
         f"{prog['age_s'] / 60:.0f} min ago"
     )
+
+
+def in_flight_line(path: Path, eid: int, line: str, prog: dict | None, item: dict) -> str:
+    """`spanbo report`'s lines for an evaluation in flight: ``line`` and under it the
+    progress its worker is writing (also put in ``item``, the summary's entry), or
+    else where its last checkpoint left it."""
+    live, meter_line = live_line(Path(path) / PROGRESS_DIR, eid, time.time())
+    if live is not None:
+        item["progress"] = {k: live.get(k) for k in ("step", "total", "time", "rate")}
+        return f"{line}\n  {meter_line}"
+    return line + (checkpoint_note(prog) if prog is not None else "")
 
 
 def summary_array(rows: list[dict], names) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
