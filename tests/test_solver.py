@@ -232,6 +232,30 @@ def test_evaluate_cli_stops_within_3_s_of_sigterm_and_resumes(tmp_path):
     assert again.returncode == 2 and "not empty" in again.stderr
 
 
+def test_a_second_sigterm_does_not_break_off_the_save_of_the_first():
+    """A pool worker gets SIGTERM from the batch system and again from its stopping
+    driver; the second arrives while the first one's checkpoint is being saved."""
+    import os
+    import signal
+    import time
+
+    from spanbo.exits import sigterm_as_exit
+
+    before = signal.getsignal(signal.SIGTERM)
+    saved = []
+    with pytest.raises(SystemExit) as stop, sigterm_as_exit():
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5)  # the handler raises at once
+        except SystemExit:
+            os.kill(os.getpid(), signal.SIGTERM)  # the second, during the "save"
+            time.sleep(0.2)
+            saved.append(True)
+            raise
+    assert stop.value.code == 143 and saved == [True]
+    assert signal.getsignal(signal.SIGTERM) is before  # the handler before is back
+
+
 def test_sigterm_stops_the_force_system_build_at_once(tmp_path):
     """The standard grid's build takes seconds in one call into the solver; SIGTERM
     (as SystemExit, the way `evaluate` and pool workers take it) ends it within a

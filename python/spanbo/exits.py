@@ -20,7 +20,11 @@ class ConfigError(ValueError):
 
 def exit_on_sigterm(signum, frame):
     """A SIGTERM handler: SystemExit(143) in the main thread, so ``finally`` blocks and
-    state-saving handlers run before the process goes."""
+    state-saving handlers run before the process goes. Further SIGTERMs are ignored
+    until :func:`sigterm_as_exit` puts the handler before back: a pool worker gets one
+    from the batch system and one from its stopping driver, and the second must not
+    break off the checkpoint the first is saving (SIGKILL still ends the process)."""
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     raise SystemExit(TERMINATED)
 
 

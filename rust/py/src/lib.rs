@@ -590,6 +590,10 @@ fn clear_stop() {
 
 #[pymodule]
 fn _solver(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    // NumPy's C API is looked up here, at import, rather than at the first array the
+    // module returns: the look-up runs Python code, and a signal handled during it (a
+    // second SIGTERM while a stopped run saves its checkpoint) would abort the save.
+    let _ = PyArray1::<f64>::zeros(m.py(), 0, false);
     m.add_function(wrap_pyfunction!(machine_probe, m)?)?;
     m.add_function(wrap_pyfunction!(case_spec, m)?)?;
     m.add_function(wrap_pyfunction!(plate_points, m)?)?;
