@@ -289,6 +289,11 @@ impl PlateSimulation {
         case: &Bound<'_, PyDict>,
         factors: Option<Vec<(String, CachedFactor<'_>)>>,
     ) -> PyResult<Self> {
+        // NumPy's C API is looked up here, as a run is set up, rather than at the first
+        // array the run returns: the look-up runs Python code, and a signal handled during
+        // it (a second SIGTERM while a stopped run saves its checkpoint) would abort the
+        // save. Not at the module's import, which the command line's does without numpy.
+        let _ = PyArray1::<f64>::zeros(py, 0, false);
         let case = case_from(case)?;
         let cached: Vec<Factor> = factors
             .unwrap_or_default()
@@ -590,10 +595,6 @@ fn clear_stop() {
 
 #[pymodule]
 fn _solver(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    // NumPy's C API is looked up here, at import, rather than at the first array the
-    // module returns: the look-up runs Python code, and a signal handled during it (a
-    // second SIGTERM while a stopped run saves its checkpoint) would abort the save.
-    let _ = PyArray1::<f64>::zeros(m.py(), 0, false);
     m.add_function(wrap_pyfunction!(machine_probe, m)?)?;
     m.add_function(wrap_pyfunction!(case_spec, m)?)?;
     m.add_function(wrap_pyfunction!(plate_points, m)?)?;
