@@ -268,7 +268,7 @@ def test_the_suite_runs_spanbo_with_the_default_preset_and_with_the_seed_one():
 
         info = METHODS[name](p.bounds, x0, y0, 1, 0, evaluate)
         seen[name] = (info["preset"], info.get("variant", {}), xs[0])
-        assert set(info["fit"]) == {"noise", "signal", "length", "warp_lambda"}
+        assert set(info["fit"]) == {"noise", "signal", "length", "warp_lambda", "kernel"}
     assert seen["spanbo"][:2] == ("robust", {}) and seen["spanbo-seed"][:2] == ("seed", {})
     hedged = {"length_prior": "independent", "portfolio": DEFAULT_PORTFOLIO}
     assert seen["spanbo-hedged"][:2] == ("robust", hedged)
@@ -276,8 +276,11 @@ def test_the_suite_runs_spanbo_with_the_default_preset_and_with_the_seed_one():
     assert seen["spanbo-hedge-floor"][:2] == ("robust", {**hedged, "hedge_floor": 1.0})
     assert seen["spanbo-noise-1e-4"][:2] == ("robust", {**hedged, "noise": 1e-4})
     assert seen["spanbo-shared-ei"][1] == {"length_prior": "shared", "portfolio": ("EI0",)}
-    # today's robust is that variant: the same first proposal
-    assert np.array_equal(seen["spanbo-shared-ei"][2], seen["spanbo"][2])
+    for name in ("spanbo-ei-margin", "spanbo-ucb", "spanbo-max-4096", "spanbo-iso-ei"):
+        assert seen[name][1]["length_prior"] == "shared"  # as their records were made
+    # today's robust is the evidence variant: the same first proposal
+    assert seen["spanbo-evidence"][1] == {"length_prior": "evidence"}
+    assert np.array_equal(seen["spanbo-evidence"][2], seen["spanbo"][2])
     # each is the project's optimiser with that preset (and keys), as a configuration
     # names it
     for name, (preset, variant, x) in seen.items():

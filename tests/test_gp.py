@@ -103,6 +103,7 @@ def test_duplicate_points_fit_without_error():
         GPSettings(kernel="matern52", ard=True, priors=True, length_prior="shared"),
         GPSettings(kernel="se", ard=True, priors=True, length_prior="shared", noise=0.01),
         GPSettings(kernel="matern52", priors=True, length_prior="shared"),
+        GPSettings(kernel="matern52", ard=True, priors=True, length_prior="evidence"),
     ],
 )
 def test_the_map_objective_and_its_gradient_match_finite_differences(settings):
@@ -122,7 +123,7 @@ def test_the_map_objective_and_its_gradient_match_finite_differences(settings):
         # the penalty is the negative log density of the priors, by hand
         nl = 3 if settings.ard else 1
         e = theta[:nl] - (np.sqrt(2.0) + 0.5 * np.log(3))
-        if settings.ard and settings.length_prior == "shared":
+        if settings.ard and settings.length_prior in ("shared", "evidence"):
             # jointly normal about the common level: covariance 1 I + 3 11^T
             pen = 0.5 * e @ np.linalg.solve(np.eye(3) + 3.0 * np.ones((3, 3)), e)
         else:
@@ -180,6 +181,72 @@ def test_the_shared_length_prior_is_the_level_integrated_out():
     # the noise prior is the same at both points and cancels in the difference
     closed = gp.neg_log_prior(theta(b))[0] - gp.neg_log_prior(theta(a))[0]
     assert closed == pytest.approx(by_quadrature(b) - by_quadrature(a), rel=1e-9)
+
+
+@pytest.mark.parametrize(
+    "length_prior, ard, cov",
+    [
+        ("independent", True, 3.0 * np.eye(3)),
+        ("shared", True, np.eye(3) + 3.0 * np.ones((3, 3))),
+        ("evidence", True, np.eye(3) + 3.0 * np.ones((3, 3))),
+        ("evidence", False, np.array([[3.0]])),
+    ],
+)
+def test_the_length_prior_with_its_normaliser_is_the_normal_density(length_prior, ard, cov):
+    from scipy.stats import multivariate_normal
+
+    s = GPSettings(ard=ard, priors=True, length_prior=length_prior, noise=0.01)
+    gp = GaussianProcess(np.array([[0.0, 1.0]] * 3), s)
+    nl = len(cov)
+    loc = np.sqrt(2.0) + 0.5 * np.log(3)
+    for t in (np.array([0.3, -1.0, 2.2]), np.array([1.9, 1.7, 0.1])):
+        theta = np.concatenate([t[:nl], [0.0]])
+        pen = gp.neg_log_prior(theta)[0] + gp._log_prior_norm(nl)
+        want = -multivariate_normal(np.full(nl, loc), cov).logpdf(t[:nl])
+        assert pen == pytest.approx(want, rel=1e-12)
+
+
+@pytest.mark.parametrize("n", [20, 40])
+def test_laplace_evidence_matches_quadrature_over_the_hyperparameters(n):
+    """log p(y) = log of the integral of p(y | theta) p(theta) over theta = (log l,
+    log sf) (noise fixed), by the trapezoidal rule on a 61 x 61 grid about the mode,
+    against Laplace's approximation."""
+    x = np.random.default_rng(n).uniform(size=(n, 1))
+    y = np.sin(5 * x[:, 0]) + 0.3 * x[:, 0]
+    s = GPSettings(kernel="matern52", priors=True, noise=1e-3)
+    gp = GaussianProcess(np.array([[0.0, 1.0]]), s).fit(x, y, np.random.default_rng(0))
+    t = gp.theta
+    g1 = np.linspace(t[0] - 2.5, t[0] + 2.5, 61)
+    g2 = np.linspace(t[1] - 2.5, t[1] + 2.5, 61)
+    u = np.array([[gp._neg_lml(np.array([a, b]), gp.u, gp.z)[0] for b in g2] for a in g1])
+    u += gp._log_prior_norm(1)
+    m = u.min()
+    quad = np.log(np.trapezoid(np.trapezoid(np.exp(-(u - m)), g2, axis=1), g1)) - m
+    assert gp.log_evidence() == pytest.approx(quad, abs=0.05)
+
+
+def test_the_evidence_keeps_ard_where_inputs_differ_and_one_scale_where_they_do_not():
+    rng = np.random.default_rng(0)
+    s = GPSettings(
+        kernel="matern52", ard=True, priors=True, warp="yeo-johnson", length_prior="evidence"
+    )
+    cases = [
+        (3, lambda x: np.sin(6 * x[:, 0]), "ard"),  # x2, x3 play no part
+        (4, lambda x: np.cos(3 * np.linalg.norm(x - 0.3, axis=1)), "one scale"),  # radial
+    ]
+    for d, f, want in cases:
+        x = rng.uniform(size=(30, d))
+        gp = GaussianProcess(np.array([[0.0, 1.0]] * d), s).fit(x, f(x), np.random.default_rng(1))
+        assert gp.kernel_choice == want, gp.evidences
+        other = "one scale" if want == "ard" else "ard"
+        assert gp.evidences[want] > gp.evidences[other] + 2.0  # not a close call
+        if want == "one scale":
+            assert len(set(gp.hyper.length)) == 1 and len(gp.hyper.length) == d
+        ref = GaussianProcess(
+            gp.bounds, GPSettings(**{**s.__dict__, "ard": want == "ard", "length_prior": "shared"})
+        )
+        ref.fit(x, f(x), np.random.default_rng(1))
+        assert np.allclose(gp.hyper.length, ref.hyper.length * np.ones(d))  # that model's fit
 
 
 def test_pair_squares_give_the_scaled_distances_and_follow_the_inputs():

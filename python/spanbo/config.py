@@ -167,7 +167,7 @@ class OptimizerConfig:
     priors: bool = _SEED["priors"]  # MAP with the GP's priors instead of ML-II
     warp: str = _SEED["warp"]  # output warp before standardisation: none or yeo-johnson
     noise_prior: str = _SEED["noise_prior"]  # under priors: low or log-uniform
-    length_prior: str = _SEED["length_prior"]  # under priors with ARD: independent or shared
+    length_prior: str = _SEED["length_prior"]  # under priors with ARD: LENGTH_PRIORS
     margin_units: str = _SEED["margin_units"]
     eta: float = _SEED["eta"]
     memory: float = _SEED["memory"]

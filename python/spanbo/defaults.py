@@ -80,9 +80,10 @@ FAILURES = ("excluded", "modelled")
 # noise, the nine-member hedge with eta = 4 and memory 0.7, PI/EI margins in
 # standardised units). The study's problems and the shipped configs use it.
 # "robust": chosen by the benchmark suite (README, Benchmark suite) for objectives
-# nobody tuned it for: Matern 5/2 with one length scale per dimension, MAP with the
-# dimension-scaled prior on the length scales' common level, each deviating from it
-# (gp.py, length_prior = "shared"), the observations Yeo-Johnson warped before
+# nobody tuned it for: Matern 5/2, MAP with the dimension-scaled prior on the length
+# scales' common level, each deviating from it, or one length scale, whichever the
+# marginal likelihood prefers at every fit (gp.py, length_prior = "evidence"), the
+# observations Yeo-Johnson warped before
 # standardisation (warping.py), and expected improvement as its only acquisition (the
 # nine-member hedge drew the greedy PI members most and lagged it in 6-D). The
 # "portfolio" key is named by this preset alone: the others take OptimizerConfig's,
@@ -116,7 +117,7 @@ PRESETS: dict[str, dict] = {
         "priors": True,
         "warp": "yeo-johnson",
         "noise_prior": "low",
-        "length_prior": "shared",
+        "length_prior": "evidence",
         "margin_units": "standardised",
         "eta": 4.0,
         "memory": 0.7,

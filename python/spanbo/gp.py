@@ -23,7 +23,12 @@ length scales' common level instead, log l_bar ~ N(sqrt(2) + log(d) / 2, 3), and
 each deviate from it, log l_d - log l_bar ~ N(0, 1): the level integrated out, the log
 length scales are jointly normal with covariance I + 3 11^T, so that a dimension is
 made much longer or shorter than the others only when the data ask for it (an
-isotropic kernel is its limit of no deviation). The Cholesky factor is computed with jitter
+isotropic kernel is its limit of no deviation). ``length_prior = "evidence"`` fits that
+model and its limit, one length scale under the level's prior, and keeps the one of
+larger marginal likelihood p(y | model), the hyperparameters integrated out by
+Laplace's approximation at the fitted mode (``log_evidence``; MacKay 1992, Rasmussen
+and Williams 2006, section 5.2): one scale when the dimensions do not differ enough to
+pay for d - 1 more parameters. The Cholesky factor is computed with jitter
 escalation; no matrix is ever inverted.
 
 With an output warp the GP models the warped observations; ``predict`` and
@@ -35,7 +40,7 @@ the acquisitions compare with the incumbent in the same units (``to_work``);
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.linalg import LinAlgError
@@ -166,6 +171,9 @@ class GaussianProcess:
             raise ValueError(f"unknown length prior {self.settings.length_prior!r}")
         self.dim = len(self.bounds)
         self.hyper: Hyper | None = None
+        self.theta: np.ndarray | None = None  # the fitted log-hyperparameters
+        self.kernel_choice: str | None = None  # "ard" or "one scale", when fitted here
+        self.evidences: dict[str, float] = {}  # length_prior = "evidence": both models'
         self._pairs = PairSquares()
 
     # -- scaling -------------------------------------------------------------------
@@ -232,7 +240,7 @@ class GaussianProcess:
         t = np.asarray(theta, dtype=float)
         grad = np.zeros_like(t)
         e = t[:nl] - loc
-        if nl > 1 and self.settings.length_prior == "shared":
+        if nl > 1 and self.settings.length_prior in ("shared", "evidence"):
             # covariance D I + S 11^T: its inverse is (I - c 11^T) / D, c = S / (D + nl S)
             dev, lev = LENGTH_DEVIATION_SCALE**2, LENGTH_PRIOR_SCALE**2
             c = lev / (dev + nl * lev)
@@ -305,9 +313,57 @@ class GaussianProcess:
             ell, sf, sn = self._unpack(best.x)
             hyper = Hyper(tuple(float(v) for v in ell), sf, sn)
             self.nll = float(best.fun)
+            self.theta, self.z = best.x, z
+            self.kernel_choice = "ard" if self.settings.ard else "one scale"
+            if self._chooses_by_evidence():
+                one = GaussianProcess(self.bounds, replace(self.settings, ard=False))
+                one.fit(x, y, rng, warp=self.warp)
+                self.evidences = {"ard": self.log_evidence(), "one scale": one.log_evidence()}
+                if self.evidences["one scale"] > self.evidences["ard"]:
+                    hyper, self.nll, self.theta = one.hyper, one.nll, None
+                    self.kernel_choice = "one scale"
         self.hyper = hyper
         self._factor(z)
         return self
+
+    def _chooses_by_evidence(self) -> bool:
+        s = self.settings
+        return s.priors and s.ard and self.dim > 1 and s.length_prior == "evidence"
+
+    def _log_prior_norm(self, nl: int) -> float:
+        """log of the normalising constant of the length scales' prior over ``nl`` log
+        length scales (the part of the priors that differs between kernels)."""
+        lev = LENGTH_PRIOR_SCALE**2
+        if nl > 1 and self.settings.length_prior in ("shared", "evidence"):
+            dev = LENGTH_DEVIATION_SCALE**2
+            logdet = (nl - 1) * np.log(dev) + np.log(dev + nl * lev)  # of D I + S 11^T
+        else:
+            logdet = nl * np.log(lev)
+        return 0.5 * (nl * np.log(2 * np.pi) + logdet)
+
+    def log_evidence(self, step: float = 1e-4) -> float:
+        """log p(y) of the fitted model by Laplace's approximation at its mode theta:
+        -U(theta) + (k / 2) log 2 pi - log det(H) / 2, U the negative log posterior
+        (the length scales' prior normalised), H its Hessian by central differences of
+        U's analytic gradient, k = len(theta). The flat prior of the signal variance
+        (and the noise's, which is the same in every model) adds the same constant to
+        every model, so it is left out: compare models of one data set and priors."""
+        if not self.settings.priors or self.theta is None:
+            raise ValueError("log_evidence: a fit of hyperparameters under priors first")
+        theta, k = np.asarray(self.theta, dtype=float), len(self.theta)
+        nl = self.dim if self.settings.ard else 1
+        hess = np.empty((k, k))
+        for i in range(k):
+            e = np.zeros(k)
+            e[i] = step
+            hess[i] = (
+                self._neg_lml(theta + e, self.u, self.z)[1]
+                - self._neg_lml(theta - e, self.u, self.z)[1]
+            ) / (2 * step)
+        eig = np.linalg.eigvalsh(0.5 * (hess + hess.T))
+        eig = np.maximum(eig, 1e-8 * max(1.0, float(np.max(np.abs(eig)))))
+        u = self.nll + self._log_prior_norm(nl)
+        return float(-u + 0.5 * k * np.log(2 * np.pi) - 0.5 * np.sum(np.log(eig)))
 
     def _factor_kernel(self) -> None:
         """The fitted hyperparameters' length scales, variances and the Cholesky factor

@@ -11,8 +11,10 @@ from dataclasses import dataclass
 # log sigma_n over the noise bounds (the noise by maximum likelihood, the length scales MAP)
 NOISE_PRIORS = ("low", "log-uniform")
 # the length scales' prior under ``priors`` with ARD: "independent", gp.py's log-normal
-# on each; "shared", the same log-normal on their common level and each deviating from it
-LENGTH_PRIORS = ("independent", "shared")
+# on each; "shared", the same log-normal on their common level and each deviating from
+# it; "evidence", the shared prior's fit or one length scale (the shared prior without
+# deviation), whichever has the larger marginal likelihood (Laplace's approximation)
+LENGTH_PRIORS = ("independent", "shared", "evidence")
 
 
 @dataclass(frozen=True)

@@ -25,14 +25,18 @@ All values are for minimisation. The peers' libraries are the ``bench`` extra
   an objective known to be deterministic), ``spanbo-shared-length`` (``length_prior =
   "shared"``: the length-scale prior on their common level, each length scale
   deviating from it, gp.py), ``spanbo-iso`` (one length scale, ``ard = false``),
-  ``spanbo-ei`` (EI with z = 0 as the only member, no hedge); relative to today's
-  ``robust``: ``spanbo-shared-ei`` (the same settings, the name its first
-  measurements were recorded under), ``spanbo-shared-no-pi`` (the hedge over the
-  six EI and UCB members), ``spanbo-ei-margin`` (EI with z = 0.1 alone),
-  ``spanbo-ucb`` (UCB with z = 2 alone), ``spanbo-ei-ucb`` (the hedge over EI
-  with z = 0 and UCB with z = 2), ``spanbo-max-4096`` (the acquisition maximised
-  from 4096 quasi-random points and 10 local searches instead of 1024 and 5) and
-  ``spanbo-iso-ei`` (one length scale, ``ard = false``).
+  ``spanbo-ei`` (EI with z = 0 as the only member, no hedge); relative to
+  ``robust`` as it was later on 24 December 2026 (``ROBUST_SHARED``: the shared
+  length prior): ``spanbo-shared-ei`` (that preset itself, the name its
+  measurements were recorded under), ``spanbo-shared-no-pi`` (the hedge over the six
+  EI and UCB members), ``spanbo-ei-margin`` (EI with z = 0.1 alone), ``spanbo-ucb``
+  (UCB with z = 2 alone), ``spanbo-ei-ucb`` (the hedge over EI with z = 0 and UCB
+  with z = 2), ``spanbo-max-4096`` (the acquisition maximised from 4096
+  quasi-random points and 10 local searches instead of 1024 and 5) and
+  ``spanbo-iso-ei`` (one length scale, ``ard = false``); ``spanbo-evidence``: today's
+  ``robust`` (``length_prior = "evidence"``: at every fit the shared prior's or one
+  length scale, by their Laplace evidence, gp.py), the name its measurements were
+  recorded under.
 - ``skopt``: scikit-optimize ``gp_minimize(acq_func="gp_hedge", x0, y0,
   n_initial_points=0)``, its defaults otherwise.
 - ``bayes_opt``: bayesian-optimization's ``GPHedge`` over the nine members of
@@ -112,6 +116,7 @@ def run_spanbo(
             "signal": gp.hyper.signal,
             "length": list(gp.hyper.length),
             "warp_lambda": None if gp.warp is None else gp.warp.lam,
+            "kernel": gp.kernel_choice,
         },
     }
 
@@ -134,6 +139,10 @@ def robust_with(variant: dict) -> Callable:
 # kept relative to it, so that each name still runs what its records measured
 ROBUST_HEDGED = {"length_prior": "independent", "portfolio": DEFAULT_PORTFOLIO}
 
+# the robust preset from 24 December 2026 until the suite chose the kernel by its
+# evidence that day; the variants measured in between are kept relative to it
+ROBUST_SHARED = {"length_prior": "shared"}
+
 # variants of the default preset, measured when named (``--methods``), not by default
 ROBUST_VARIANTS = {
     "spanbo-hedged": ROBUST_HEDGED,
@@ -149,11 +158,12 @@ ROBUST_VARIANTS = {
         "length_prior": "shared",
         "portfolio": ("EI0", "EI0.01", "EI0.1", "UCB1", "UCB1.5", "UCB2"),
     },
-    "spanbo-ei-margin": {"portfolio": ("EI0.1",)},
-    "spanbo-ucb": {"portfolio": ("UCB2",)},
-    "spanbo-ei-ucb": {"portfolio": ("EI0", "UCB2")},
-    "spanbo-max-4096": {"raw_samples": 4096, "starts": 10},
-    "spanbo-iso-ei": {"ard": False},
+    "spanbo-ei-margin": {**ROBUST_SHARED, "portfolio": ("EI0.1",)},
+    "spanbo-ucb": {**ROBUST_SHARED, "portfolio": ("UCB2",)},
+    "spanbo-ei-ucb": {**ROBUST_SHARED, "portfolio": ("EI0", "UCB2")},
+    "spanbo-max-4096": {**ROBUST_SHARED, "raw_samples": 4096, "starts": 10},
+    "spanbo-iso-ei": {**ROBUST_SHARED, "ard": False},
+    "spanbo-evidence": {"length_prior": "evidence"},
 }
 
 
