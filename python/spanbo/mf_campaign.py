@@ -397,9 +397,10 @@ def summarise(cfg, opt, walls, wall, out, stop_reason) -> MFResult:
     )
 
 
-def run_single_fidelity(kind: str, budget: int, seed: int, echo=None) -> dict:
+def run_single_fidelity(kind: str, budget: int, seed: int, echo=None, noise: float = 0.0) -> dict:
     """The single-fidelity optimiser (loop.py, unchanged) on the top level of problem
-    ``kind`` with ``budget`` evaluations, the initial design included."""
+    ``kind`` with ``budget`` evaluations, the initial design included; ``noise`` is
+    the config's ``optimizer.noise``."""
     t0 = time.time()
     problem = MULTI_FIDELITY[kind]()
     n0 = single_fidelity_initial(int(budget), len(problem.names))
@@ -408,7 +409,7 @@ def run_single_fidelity(kind: str, budget: int, seed: int, echo=None) -> dict:
             "seed": seed,
             "objective": {"kind": kind},
             "design": {"initial": n0},
-            "optimizer": {"iterations": int(budget) - n0},
+            "optimizer": {"iterations": int(budget) - n0, "noise": noise},
         }
     )
     res = Campaign(cfg, None, progress=False, echo=echo).run()

@@ -510,12 +510,17 @@ def problem_result(problem, x, value, cost, counts, predicted, wall) -> dict:
     }
 
 
-def run_multi_fidelity(kind: str, budget: float, seed: int, echo=None) -> dict:
+def run_multi_fidelity(kind: str, budget: float, seed: int, echo=None, noise: float = 0.0) -> dict:
     """A multi-fidelity run of problem ``kind`` (objectives.MULTI_FIDELITY) with
-    ``budget`` in top-level evaluations, one evaluation at a time."""
+    ``budget`` in top-level evaluations, one evaluation at a time; ``noise`` as the
+    config's ``optimizer.noise`` (0 = fitted, else every level's fixed noise standard
+    deviation in standardised units)."""
     t0 = time.time()
     problem = MULTI_FIDELITY[kind]()
-    opt = MultiFidelityOptimizer(problem.default_bounds, problem.costs, budget, seed)
+    gp = GPSettings(noise=noise or None)
+    opt = MultiFidelityOptimizer(
+        problem.default_bounds, problem.costs, budget, seed, gp_settings=gp
+    )
     while (p := opt.ask()) is not None:
         ev = problem.evaluate(dict(zip(problem.names, p.x, strict=True)), p.level)
         opt.tell(p.id, ev.value, ev.status)

@@ -2,7 +2,7 @@
 
     python -m spanbo.benchmarks.multifidelity [--problems branin-mf hartmann3-mf]
         [--budgets 10 20] [--seeds 20] [--workers 2] [--records FILE.jsonl]
-        [--modes mf sf] [--table-only]
+        [--modes mf sf] [--noise SIGMA] [--table-only]
 
 For every problem, budget C (in top-level evaluations) and seed 0 .. seeds - 1: one
 multi-fidelity run at budget C (mf_loop.py) and one single-fidelity run of 3 C
@@ -13,6 +13,9 @@ median at 3 C. ``--records`` appends one JSON line per run as it finishes, and a
 already in those files is not run again (the table includes it), so a stopped
 benchmark continues where it was;
 ``--modes`` runs only the multi-fidelity (mf) or single-fidelity (sf) half;
+``--noise`` fixes the noise standard deviation of both halves' surrogates (every
+level's), in standardised units, as ``optimizer.noise`` does (0, the default: fitted),
+and is recorded with each run (``noise``), the table holding the runs of that value;
 ``--table-only`` prints the table from such files without running anything.
 """
 
@@ -30,6 +33,7 @@ limit_threads(1, keep=True)  # one thread per process unless told otherwise, bef
 
 import numpy as np  # noqa: E402
 
+from spanbo.config import MAX_NOISE  # noqa: E402
 from spanbo.mf_campaign import run_single_fidelity  # noqa: E402
 from spanbo.mf_loop import run_multi_fidelity  # noqa: E402
 from spanbo.provenance import cpu_model  # noqa: E402
@@ -37,12 +41,18 @@ from spanbo.provenance import cpu_model  # noqa: E402
 SF_FACTOR = 3
 
 
-def one(kind: str, budget: int, mode: str, seed: int) -> dict:
+def one(kind: str, budget: int, mode: str, seed: int, noise: float) -> dict:
     if mode == "mf":
-        r = run_multi_fidelity(kind, float(budget), seed)
+        r = run_multi_fidelity(kind, float(budget), seed, noise=noise)
     else:
-        r = run_single_fidelity(kind, SF_FACTOR * budget, seed)
-    return {**r, "problem": kind, "budget": budget, "mode": mode, "seed": seed, "cpu": cpu_model()}
+        r = run_single_fidelity(kind, SF_FACTOR * budget, seed, noise=noise)
+    key = {"problem": kind, "budget": budget, "mode": mode, "seed": seed, "noise": noise}
+    return {**r, **key, "cpu": cpu_model()}
+
+
+def noise_of(run: dict) -> float:
+    """A record's fixed noise (records made before ``--noise`` existed: fitted, 0)."""
+    return float(run.get("noise", 0.0))
 
 
 def read_records(paths) -> list[dict]:
@@ -91,15 +101,18 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--records", nargs="+", default=None, help="the first one is appended to")
     ap.add_argument("--modes", nargs="+", default=["mf", "sf"], choices=["mf", "sf"])
+    ap.add_argument("--noise", type=float, default=0.0, help="fixed noise std; 0 = fitted")
     ap.add_argument("--table-only", action="store_true")
     a = ap.parse_args()
+    if not 0 <= a.noise <= MAX_NOISE:
+        ap.error(f"--noise: must be in [0, {MAX_NOISE:g}], got {a.noise!r}")
+    runs = [r for r in read_records(a.records or []) if noise_of(r) == a.noise]
     if a.table_only:
-        print("\n".join(table(read_records(a.records or []), a.problems, a.budgets)))
+        print("\n".join(table(runs, a.problems, a.budgets)))
         return
-    runs = read_records(a.records or [])
     done = {(r["problem"], r["budget"], r["mode"], r["seed"]) for r in runs}
     tasks = [
-        (kind, c, mode, seed)
+        (kind, c, mode, seed, a.noise)
         for c in a.budgets
         for kind in a.problems
         for seed in range(a.seeds)
@@ -119,7 +132,7 @@ def main() -> None:
     print(
         f"top-level regret over seeds 0..{a.seeds - 1}: multi-fidelity at budget C against "
         f"single-fidelity at {SF_FACTOR} C (top-level evaluations); wall {wall:.0f} s, "
-        f"{a.workers} workers"
+        f"{a.workers} workers" + (f", noise fixed at {a.noise:g}" if a.noise else "")
     )
     for line in table(runs, a.problems, a.budgets):
         print(line)
