@@ -86,6 +86,30 @@ def test_a_run_keeps_to_its_budget_ends_at_the_top_and_repeats_for_a_seed():
     assert {lev for ph, lev, _, _ in runs[0] if ph == "bo"} == {0, 1}
 
 
+def test_the_final_evaluation_is_dropped_only_at_a_point_already_evaluated(monkeypatch):
+    """The last top-level evaluation goes to the argmax of the top-level mean even when
+    that argmax lies within the maximiser's duplicate_tol of an evaluated point (the
+    matrix it would ill-condition is never fitted again); only the very point already
+    evaluated there is left to the hedge."""
+    import spanbo.mf_loop as mf_loop
+    from spanbo.defaults import MF_FINAL_SAME_TOL
+
+    prob = ForresterMF()
+    opt = MultiFidelityOptimizer(prob.default_bounds, prob.costs, 7.0, seed=0)
+    _drive(opt, prob)
+    assert not opt.s.pending and opt.budget - opt.committed < 2 * opt.costs[opt.top]
+    xt, _ = opt.data(opt.top)
+    span = opt.bounds[:, 1] - opt.bounds[:, 0]
+    near = xt[0] + 0.5 * opt.max_settings.duplicate_tol * span
+    assert opt.max_settings.duplicate_tol > 1e3 * MF_FINAL_SAME_TOL
+    for x, fires in ((near, True), (xt[0].copy(), False)):
+        monkeypatch.setattr(mf_loop, "maximise_mean", lambda *a, x=x: (x, 0.0, 0.0))
+        p = opt._ask_final()
+        assert (p is not None) == fires
+        if fires:
+            assert p.phase == "final" and p.level == opt.top and p.x == [float(v) for v in near]
+
+
 def test_the_recommendation_is_the_best_top_level_observation_whatever_the_model():
     """The recommended point is read from the top level's observations alone: with a
     model whose mean ranks them the other way round it is still the best of them."""

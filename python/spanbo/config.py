@@ -36,6 +36,7 @@ from .objectives import KINDS, MULTI_FIDELITY
 from .settings import LENGTH_PRIORS, NOISE_PRIORS, GPSettings, MaximiserSettings
 
 _SEED = PRESETS[SEED_METHOD]
+_MAX = MaximiserSettings()  # the maximiser's defaults, owned by settings.py
 
 
 MF_KINDS = ("forrester-mf", "branin-mf", "hartmann3-mf")
@@ -172,9 +173,9 @@ class OptimizerConfig:
     eta: float = _SEED["eta"]
     memory: float = _SEED["memory"]
     hedge_floor: float = _SEED["hedge_floor"]  # hedge.py: in standard deviations; 0 = none
-    raw_samples: int = 1024
-    starts: int = 5
-    duplicate_tol: float = 1e-4
+    raw_samples: int = _MAX.raw_samples
+    starts: int = _MAX.starts
+    duplicate_tol: float = _MAX.duplicate_tol
     fantasy: str = "believer"  # pending points in parallel runs: believer or liar
     portfolio: tuple[str, ...] = DEFAULT_PORTFOLIO  # the hedge's members, by name
     # failed evaluations: "excluded" (never proposed again) or "modelled" (also a

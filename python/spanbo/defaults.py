@@ -202,6 +202,13 @@ PLATE_PRIOR_COSTS = {"quick": 1.0, "standard": 12.0, "fine": 133.0}
 # dropped by the rule as before (the campaign goes on at the levels above them).
 MF_STOP_MIN_TOP_PER_DIM = 10.0
 
+# A multi-fidelity run's last top-level evaluation goes to the argmax of the top-level
+# posterior mean unless that point is already evaluated at the top level, to within
+# this distance in the unit box (mf_loop.py). Not the maximiser's duplicate_tol: that
+# one keeps the model's matrix well conditioned for the fits after a point, and
+# nothing is fitted after the last evaluation.
+MF_FINAL_SAME_TOL = 1e-9
+
 # Progress of the evaluations in flight (progress.py): each writes its progress file
 # at most every PROGRESS_WRITE_S seconds; the driver reads them every PROGRESS_POLL_S
 # seconds for its bars and, when stderr is not a terminal (a batch job's log), prints

@@ -23,7 +23,9 @@ fits after it, so the run always ends on top-level evaluations; the run stops wh
 top-level evaluation no longer fits. The last top-level evaluation that fits (when
 less than two are left and nothing is in flight) goes to the argmax of the top-level
 posterior mean over the box, the model's answer, unless that point is already
-evaluated at the top level (then the hedge proposes as before).
+evaluated at the top level, to within defaults.MF_FINAL_SAME_TOL in the unit box (then
+the hedge proposes as before); a point merely within the maximiser's duplicate_tol of
+an evaluated one is still taken, since no fit follows the last evaluation.
 
 Stop rule (``stop_tolerance`` t > 0, ``stop_rule``): D_l, the mean |y_l(x) - y_{l-1}(x)|
 over the points evaluated at both levels, is the change between two levels the run
@@ -52,7 +54,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from .acquisition import EI, Acquisition, default_portfolio
-from .defaults import MF_STOP_MIN_TOP_PER_DIM, PRESETS, SEED_METHOD
+from .defaults import MF_FINAL_SAME_TOL, MF_STOP_MIN_TOP_PER_DIM, PRESETS, SEED_METHOD
 from .doe import optimal_lhs
 from .gp import GPSettings
 from .hedge import Hedge
@@ -314,9 +316,7 @@ class MultiFidelityOptimizer:
         )
         taken = self._taken(self.top)
         span = self.bounds[:, 1] - self.bounds[:, 0]
-        if len(taken) and np.min(np.max(np.abs((taken - x) / span), axis=1)) <= (
-            self.max_settings.duplicate_tol
-        ):
+        if len(taken) and np.min(np.max(np.abs((taken - x) / span), axis=1)) <= MF_FINAL_SAME_TOL:
             return None
         return MFProposal(
             s.next_id, "final", s.iteration, [float(v) for v in x], self.top, self.costs[self.top]
