@@ -159,6 +159,29 @@ def test_resume_after_sigkill_equals_an_uninterrupted_run(tmp_path):
         )
 
 
+def test_a_run_resumes_with_its_cost_rule_changed(tmp_path):
+    """fidelity.cost steers the accounting, not the study: a campaign measured at
+    wall times that do not compare goes on at its prior costs, and its cost spent is
+    then counted at those; its levels still may not change."""
+    cfg = tmp_path / "c.toml"
+    out = tmp_path / "run"
+    cfg.write_text(command_config(fidelity="budget = 5\nprior_costs = [1, 10]\n"))
+    optimize(cfg, out)
+    first = len(read_rows(out / "history.csv"))
+    cfg.write_text(command_config(fidelity="budget = 7\nprior_costs = [1, 10]\ncost = 'prior'\n"))
+    optimize(cfg, out)
+    rows = read_rows(out / "history.csv")
+    res = json.loads((out / "result.json").read_text())
+    n = {lev: sum(r["fidelity"] == lev for r in rows) for lev in ("low", "high")}
+    assert len(rows) > first and res["costs"] == {"low": 0.1, "high": 1.0}
+    assert res["cost"] == pytest.approx(0.1 * n["low"] + n["high"], rel=1e-12) and res["cost"] <= 7
+    cfg.write_text(
+        command_config(fidelity="budget = 7\nprior_costs = [1, 10]\n", levels=("lo", "hi"))
+    )
+    r = CliRunner().invoke(main, ["optimize", str(cfg), "--out", str(out), "--quiet"])
+    assert r.exit_code == 2 and "fidelity.levels" in r.output + r.stderr
+
+
 def test_report_prints_levels_costs_and_the_top_level_optimum(tmp_path):
     cfg = tmp_path / "c.toml"
     cfg.write_text(command_config(fidelity="budget = 5\nprior_costs = [1, 10]\ncost = 'prior'\n"))

@@ -761,6 +761,9 @@ RESUMABLE = {
     ("objective.command", "timeout"),
     ("objective.plate", "cache_dir"),
     ("fidelity", "budget"),
+    # the cost rule steers the accounting: a campaign resumed on machines or at loads
+    # whose wall times do not compare with its earlier ones can go on at prior costs
+    ("fidelity", "cost"),
     ("fidelity", "stop_tolerance"),
     ("fidelity", "stop_min_top_per_dim"),
 }
