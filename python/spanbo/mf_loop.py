@@ -283,19 +283,24 @@ class MultiFidelityOptimizer:
         pts += [p.x for p in self.s.pending.values() if p.level == level]
         return np.array(pts, dtype=float).reshape(len(pts), self.dim)
 
+    def _near(self, level: int, x: np.ndarray, tol: float) -> bool:
+        """Whether x is within ``tol`` (max-norm, unit box) of a point evaluated or
+        pending at ``level``."""
+        taken = self._taken(level)
+        span = self.bounds[:, 1] - self.bounds[:, 0]
+        return bool(len(taken)) and np.min(np.max(np.abs((taken - x) / span), axis=1)) <= tol
+
     def level_scores(self, mf: MultiFidelityGP, x: np.ndarray) -> list[float | None]:
         """corr(f_l(x), f_top(x)) (1 - sigma_l / sd_l(x)) cost_top / cost_l for every
         level that the budget allows and where x is not already evaluated or pending
         (None for the others)."""
         left = self.budget - self.committed
-        span = self.bounds[:, 1] - self.bounds[:, 0]
         tol = self.max_settings.duplicate_tol
         out: list[float | None] = []
         for lev in range(self.levels):
             need = self.costs[lev] + (0.0 if lev == self.top else self.costs[self.top])
-            taken = self._taken(lev)
-            near = len(taken) and np.min(np.max(np.abs((taken - x) / span), axis=1)) <= tol
-            if need > left + 1e-9 or (near and lev != self.top) or self.is_exhausted(lev):
+            near = lev != self.top and self._near(lev, x, tol)
+            if need > left + 1e-9 or near or self.is_exhausted(lev):
                 out.append(None)
                 continue
             corr = float(mf.correlation(x[None, :], lev)[0])
@@ -314,9 +319,7 @@ class MultiFidelityOptimizer:
         x, _, _ = maximise_mean(
             self.model().view(), self._rng(_FINAL, len(s.observations)), self.max_settings
         )
-        taken = self._taken(self.top)
-        span = self.bounds[:, 1] - self.bounds[:, 0]
-        if len(taken) and np.min(np.max(np.abs((taken - x) / span), axis=1)) <= MF_FINAL_SAME_TOL:
+        if self._near(self.top, x, MF_FINAL_SAME_TOL):
             return None
         return MFProposal(
             s.next_id, "final", s.iteration, [float(v) for v in x], self.top, self.costs[self.top]
