@@ -168,10 +168,18 @@ def test_a_run_resumes_with_its_cost_rule_changed(tmp_path):
     cfg.write_text(command_config(fidelity="budget = 5\nprior_costs = [1, 10]\n"))
     optimize(cfg, out)
     first = len(read_rows(out / "history.csv"))
+    state = json.loads((out / "state.json").read_text())
+    assert sorted(state["sittings"].values()) == [0] * first
+    # a state written before sittings were kept: they are read from the records
+    del state["sittings"]
+    (out / "state.json").write_text(json.dumps(state))
     cfg.write_text(command_config(fidelity="budget = 7\nprior_costs = [1, 10]\ncost = 'prior'\n"))
     optimize(cfg, out)
     rows = read_rows(out / "history.csv")
     res = json.loads((out / "result.json").read_text())
+    state = json.loads((out / "state.json").read_text())
+    assert len(json.loads((out / "run.json").read_text())["sessions"]) == 2
+    assert state["sittings"] == {r["id"]: int(i >= first) for i, r in enumerate(rows)}
     n = {lev: sum(r["fidelity"] == lev for r in rows) for lev in ("low", "high")}
     assert len(rows) > first and res["costs"] == {"low": 0.1, "high": 1.0}
     assert res["cost"] == pytest.approx(0.1 * n["low"] + n["high"], rel=1e-12) and res["cost"] <= 7
@@ -371,6 +379,46 @@ def test_measured_costs_are_mean_wall_times_and_priors_scaled_until_measured():
     assert level_costs(cfg, obs, walls) == (15.0, 300.0)
     prior = replace(cfg, fidelity=replace(cfg.fidelity, cost="prior"))
     assert level_costs(prior, obs, walls) == (1.0, 12.0)
+
+
+def test_wall_times_compare_only_within_a_sitting():
+    """Levels' true costs 2, 20 and 300 s; a first sitting three times slower measured
+    the two lower levels, a second at full speed the two upper ones (a campaign resumed
+    on another machine): the costs come out as the second sitting's seconds, where
+    pooling every wall time makes the lowest level three times too dear."""
+    from spanbo.mf_campaign import level_costs, sitting_costs
+
+    cfg = from_dict(
+        {
+            "objective": {"kind": "branin-mf"},
+            "fidelity": {"levels": ["z0", "z0.5", "z1"], "budget": 9},
+        }
+    )
+    walls_of = {  # (sitting, level): wall times, their mean 3 (or 1) x the true cost
+        (0, 0): [5.0, 7.0],
+        (0, 1): [60.0, 50.0, 70.0],
+        (1, 1): [20.0],
+        (1, 2): [250.0, 350.0],
+    }
+    obs, walls, sittings = [], {}, {}
+    for (sitting, lev), ws in walls_of.items():
+        for w in ws:
+            i = len(obs)
+            obs.append(MFObservation(i, [0.1 * i, 0.2], lev, -1.0, "ok"))
+            walls[i], sittings[i] = w, sitting
+    assert level_costs(cfg, obs, walls, sittings) == pytest.approx((2.0, 20.0, 300.0), rel=1e-12)
+    pooled = level_costs(cfg, obs, walls)
+    assert pooled[0] / pooled[2] == pytest.approx(6.0 / 300.0, rel=1e-12)
+    prior = (0.01, 0.1, 1.0)
+    # a third sitting, twice as fast, that measured the lowest level alone: its seconds
+    three = {**walls_of, (2, 0): [1.0]}
+    assert sitting_costs(prior, three) == pytest.approx((1.0, 10.0, 150.0), rel=1e-12)
+    # levels never measured in one sitting: linked by their priors (0.01 : 1)
+    apart = {(0, 0): [6.0], (1, 2): [300.0]}
+    assert sitting_costs(prior, apart) == pytest.approx((3.0, 30.0, 300.0), rel=1e-12)
+    # one sitting: each level's mean wall time, exactly
+    one = {(4, 0): [5.0, 7.0], (4, 2): [300.0]}
+    assert sitting_costs(prior, one) == (6.0, 0.1 * ((6.0 + 300.0) / (0.01 + 1.0)), 300.0)
 
 
 def test_the_multi_fidelity_result_is_a_result_with_its_own_fields():

@@ -35,7 +35,7 @@ def plot_run(path: Path) -> list[Path]:
     if not rows:
         return []
     if cfg.fidelity.on:
-        return plot_mf_run(cfg, rows, state, out)
+        return plot_mf_run(cfg, rows, state, Path(path), out)
     opt = Surrogate(cfg)  # the optimiser's settings and seeded restarts fit the GPs
     paths = [initial_design(cfg, rows, out), history(cfg, rows, out)]
     paths += surrogate_maps(cfg, rows, out, opt)

@@ -8,15 +8,20 @@ campaign.py around mf_loop.MultiFidelityOptimizer, for a config with ``[fidelity
 * Costs: with ``fidelity.cost = "measured"`` the cost of one evaluation at a level is
   the mean ``wall_s`` of that level's successful evaluations so far; a level not yet
   measured costs its prior (``fidelity.prior_costs``) times the seconds per prior unit
-  of the measured levels (their summed means over their summed priors). With
-  ``"prior"``, the priors throughout. The costs are set again before every proposal;
-  the budget and the cost spent are in top-level evaluations at the current costs, so
-  at the end a lower-level evaluation counts as the ratio of the two levels' mean wall
-  times measured in this campaign.
+  of the measured levels (their summed means over their summed priors). Wall times
+  compare only within one sitting (a resume may run on another machine, or beside
+  other work): over several sittings the levels' ratios come from the sittings that
+  measured more than one level (``sitting_costs``), and a level never measured beside
+  another in a sitting is linked to it by the priors. With ``"prior"``, the priors
+  throughout. The costs are set again before every proposal; the budget and the cost
+  spent are in top-level evaluations at the current costs, so at the end a lower-level
+  evaluation counts as the ratio of the two levels' mean wall times measured in this
+  campaign.
 * History: the columns of a single-fidelity run plus ``fidelity`` (the level's name)
   after ``member``; ``wall_s`` is each evaluation's wall time. state.json is the
-  optimiser's state plus every finished evaluation's wall time (``walls``), so a
-  resumed run counts the same costs.
+  optimiser's state plus every finished evaluation's wall time (``walls``) and sitting
+  (``sittings``: the index in run.json's sessions), so a resumed run counts the same
+  costs.
 * Stop: the budget (no top-level evaluation fits any more), the stop rule of
   mf_loop (``fidelity.stop_tolerance``), or the stop rules ``max_evaluations``,
   ``max_wall_s``, ``target`` (on the best top-level value) of [optimizer]. The reason
@@ -26,8 +31,10 @@ campaign.py around mf_loop.MultiFidelityOptimizer, for a config with ``[fidelity
 from __future__ import annotations
 
 import json
+import math
 import time
 from dataclasses import dataclass, fields
+from datetime import datetime
 from pathlib import Path
 
 import numpy as np
@@ -71,28 +78,115 @@ def level_objectives(cfg: Config, out: Path | None = None) -> list[Objective]:
     return [make_objective(cfg, out, lev) for lev in cfg.fidelity.levels]
 
 
-def level_costs(cfg: Config, observations, walls: dict[int, float]) -> tuple[float, ...]:
-    """The cost of one evaluation per level (module docstring), in seconds when any
-    level is measured, else in prior units."""
+def level_costs(
+    cfg: Config, observations, walls: dict[int, float], sittings: dict[int, int] | None = None
+) -> tuple[float, ...]:
+    """The cost of one evaluation per level (module docstring), in seconds of the latest
+    sitting that measured any when a level is measured, else in prior units.
+    ``sittings``: the sitting in which each evaluation finished (missing: sitting 0)."""
     prior = prior_costs(cfg.objective, cfg.fidelity)
     if cfg.fidelity.cost == "prior":
         return prior
+    sittings = sittings or {}
+    walls_at: dict[tuple[int, int], list[float]] = {}
+    for o in observations:
+        if o.status == "ok" and walls.get(o.id, 0.0) > 0:
+            walls_at.setdefault((sittings.get(o.id, 0), o.level), []).append(walls[o.id])
+    return sitting_costs(prior, walls_at)
+
+
+def sitting_costs(
+    prior: tuple[float, ...], walls_at: dict[tuple[int, int], list[float]]
+) -> tuple[float, ...]:
+    """Per-level costs from wall times grouped by (sitting, level): wall times compare
+    only within a sitting (one machine, one load), so the log of a level's mean wall
+    time in sitting s is modelled as c_l + a_s, a cost per level and a slowness per
+    sitting, fitted by least squares weighted by the evaluations' count (the slowness of
+    the latest sitting of each set of levels linked by shared sittings taken as 0: its
+    seconds). One sitting gives each level's mean wall time exactly. A set not linked
+    to the latest sitting's keeps its own ratios, scaled so that its costs sum to its
+    priors' sum times the seconds per prior unit of the latest sitting's set; a level
+    never measured costs its prior times that."""
     n = len(prior)
-    means: list[float | None] = []
-    for lev in range(n):
-        w = [
-            walls[o.id]
-            for o in observations
-            if o.level == lev and o.status == "ok" and walls.get(o.id, 0.0) > 0
-        ]
-        means.append(float(np.mean(w)) if w else None)
-    seen = [lev for lev in range(n) if means[lev] is not None]
-    if not seen:
+    cells = {key: (float(np.mean(w)), len(w)) for key, w in walls_at.items() if w}
+    if not cells:
         return prior
-    per_unit = sum(means[lev] for lev in seen) / sum(prior[lev] for lev in seen)
-    return tuple(
-        means[lev] if means[lev] is not None else prior[lev] * per_unit for lev in range(n)
-    )
+    # levels linked by a sitting in which both were measured (union-find over levels)
+    root = list(range(n))
+
+    def find(lev: int) -> int:
+        while root[lev] != lev:
+            lev = root[lev]
+        return lev
+
+    by_sitting: dict[int, list[int]] = {}
+    for s, lev in cells:
+        by_sitting.setdefault(s, []).append(lev)
+    for levs in by_sitting.values():
+        for lev in levs[1:]:
+            root[find(lev)] = find(levs[0])
+    latest = max(by_sitting)
+    ref = find(by_sitting[latest][0])
+    cost: dict[int, float] = {}
+    for group in {find(lev) for _, lev in cells}:
+        levs = sorted({lev for _, lev in cells if find(lev) == group})
+        sits = sorted({s for s, lev in cells if find(lev) == group})
+        if len(sits) == 1:
+            cost.update({lev: cells[sits[0], lev][0] for lev in levs})
+            continue
+        gauge = sits[-1]  # the latest sitting of the set: a_s = 0
+        cols = levs + [("a", s) for s in sits if s != gauge]
+        rows, rhs, wts = [], [], []
+        for (s, lev), (mean, count) in cells.items():
+            if find(lev) != group:
+                continue
+            row = np.zeros(len(cols))
+            row[cols.index(lev)] = 1.0
+            if s != gauge:
+                row[cols.index(("a", s))] = 1.0
+            rows.append(row)
+            rhs.append(math.log(mean))
+            wts.append(math.sqrt(count))
+        w = np.array(wts)
+        sol = np.linalg.lstsq(np.array(rows) * w[:, None], np.array(rhs) * w, rcond=None)[0]
+        cost.update({lev: math.exp(float(sol[i])) for i, lev in enumerate(levs)})
+
+    def per_unit(group: int) -> float:
+        levs = [lev for lev in cost if find(lev) == group]
+        return sum(cost[lev] for lev in levs) / sum(prior[lev] for lev in levs)
+
+    unit = per_unit(ref)
+    out = []
+    for lev in range(n):
+        if lev not in cost:
+            out.append(prior[lev] * unit)
+        elif find(lev) == ref:
+            out.append(cost[lev])
+        else:
+            out.append(cost[lev] * unit / per_unit(find(lev)))
+    return tuple(out)
+
+
+def sittings_of(rows: list[dict], sessions: list[dict]) -> dict[int, int]:
+    """Each recorded evaluation's sitting from the records alone (for a state written
+    before sittings were kept): the last session of run.json that started at or before
+    the row's ``finished`` time; 0 for a row without a readable one (a row rebuilt from
+    the state has none)."""
+    starts = [_time(s.get("started")) for s in sessions]
+    out = {}
+    for r in rows:
+        end = _time(r.get("finished"))
+        out[int(r["id"])] = max(
+            (k for k, t in enumerate(starts) if end and t and t <= end), default=0
+        )
+    return out
+
+
+def _time(text) -> datetime | None:
+    try:
+        return datetime.fromisoformat(text) if isinstance(text, str) and text else None
+    except ValueError:
+        return None
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -157,6 +251,9 @@ class MFCampaign:
         self.history = History(self.out.history, self.cols) if self.out else None
         self.objectives = level_objectives(cfg, self.out.path if self.out else None)
         self.walls: dict[int, float] = {}
+        # the sitting each evaluation finished in: its session's index in run.json
+        self.sitting = 0
+        self.sittings: dict[int, int] = {}
         self.rows: list[dict] = []
         self._started: dict[int, str] = {}
         self._opened = False
@@ -167,6 +264,7 @@ class MFCampaign:
     def state(self) -> dict:
         st = self.opt.state()
         st["walls"] = {str(k): v for k, v in sorted(self.walls.items())}
+        st["sittings"] = {str(k): v for k, v in sorted(self.sittings.items())}
         return st
 
     def _save(self) -> None:
@@ -181,6 +279,12 @@ class MFCampaign:
         try:
             self.opt.load_state(state)
             self.walls = {int(k): float(v) for k, v in state.get("walls", {}).items()}
+            sessions = self.out.sessions()
+            self.sitting = len(sessions)
+            if "sittings" in state:
+                self.sittings = {int(k): int(v) for k, v in state["sittings"].items()}
+            else:  # a state from before sittings were kept
+                self.sittings = sittings_of(rows, sessions)
         except (KeyError, TypeError, ValueError, IndexError) as e:
             raise ConfigError(f"{self.out.state}: damaged ({type(e).__name__}: {e})") from None
         by_id = {int(r["id"]): r for r in rows}
@@ -188,6 +292,7 @@ class MFCampaign:
             r = by_id.get(pid)
             if r is not None:  # finished and recorded, but the tell was not saved
                 self.walls[pid] = float(r["wall_s"] or 0.0)
+                self.sittings[pid] = self.sitting - 1
                 self.opt.tell(pid, as_float(r["objective"]), r["status"])
         self.rows = rows
         self._save()
@@ -201,7 +306,9 @@ class MFCampaign:
 
     # -- the loop ------------------------------------------------------------------
     def _set_costs(self) -> None:
-        self.opt.set_costs(level_costs(self.cfg, self.opt.s.observations, self.walls))
+        self.opt.set_costs(
+            level_costs(self.cfg, self.opt.s.observations, self.walls, self.sittings)
+        )
 
     def _best_top(self) -> float | None:
         _, y = self.opt.data(self.opt.top)
@@ -247,6 +354,7 @@ class MFCampaign:
     def _finish_one(self, p: MFProposal, ev: Evaluation, bar) -> None:
         started = self._started.pop(p.id, now())
         self.walls[p.id] = float(ev.info.pop("wall_s", 0.0))
+        self.sittings[p.id] = self.sitting
         self.opt.tell(p.id, ev.value, ev.status)
         row = evaluation_row(
             p, ev, self.cfg.names, self.members, started, self.walls[p.id], self.levels[p.level]

@@ -158,8 +158,9 @@ def cost_figure(cfg, opt, walls, rows, out: Path) -> Path:
     return p
 
 
-def plot_mf_run(cfg, rows, state, out: Path) -> list[Path]:
-    opt, walls = optimizer_of(cfg, state)
+def plot_mf_run(cfg, rows, state, run: Path, out: Path) -> list[Path]:
+    """The figures of the multi-fidelity run in ``run`` into ``out``."""
+    opt, walls = optimizer_of(cfg, state, rows, run)
     paths = [cost_figure(cfg, opt, walls, rows, out)]
     try:
         mf = opt.model()

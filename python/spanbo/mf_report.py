@@ -9,17 +9,21 @@ import json
 from pathlib import Path
 
 from .config import Config
-from .mf_campaign import level_costs, make_mf_optimizer, summarise
-from .rundir import checkpoints, in_flight_line
+from .mf_campaign import level_costs, make_mf_optimizer, sittings_of, summarise
+from .rundir import RunDir, checkpoints, in_flight_line
 
 
-def optimizer_of(cfg: Config, state: dict):
-    """The optimiser of a run as its state.json left it, at the run's measured costs,
-    and the wall time of every finished evaluation."""
+def optimizer_of(cfg: Config, state: dict, rows: list[dict], path: Path):
+    """The optimiser of a run (in ``path``, its history ``rows``) as its state.json left
+    it, at the run's measured costs, and the wall time of every finished evaluation."""
     opt = make_mf_optimizer(cfg)
     opt.load_state(state)
     walls = {int(k): float(v) for k, v in state.get("walls", {}).items()}
-    opt.set_costs(level_costs(cfg, opt.s.observations, walls))
+    if "sittings" in state:
+        sittings = {int(k): int(v) for k, v in state["sittings"].items()}
+    else:  # a state from before sittings were kept
+        sittings = sittings_of(rows, RunDir(Path(path)).sessions())
+    opt.set_costs(level_costs(cfg, opt.s.observations, walls, sittings))
     return opt, walls
 
 
@@ -36,7 +40,7 @@ def _stopped(path: Path, n_rows: int, pending: list) -> str:
 
 def report_mf_run(path: Path, cfg: Config, rows: list[dict], state: dict) -> tuple[str, dict]:
     names, levels = cfg.names, cfg.fidelity.levels
-    opt, walls = optimizer_of(cfg, state)
+    opt, walls = optimizer_of(cfg, state, rows, path)
     pending = state.get("pending", [])
     res = summarise(cfg, opt, walls, 0.0, None, _stopped(path, len(rows), pending))
     summary = res.to_dict()

@@ -118,6 +118,14 @@ class RunDir:
             self.lock.release()
             raise
 
+    def sessions(self) -> list[dict]:
+        """The sessions run.json records (each with its start, host and CPU), oldest
+        first; none before the first."""
+        if not self.run.exists():
+            return []
+        sessions = read_json(self.run, dict).get("sessions", [])
+        return [s for s in sessions if isinstance(s, dict)] if isinstance(sessions, list) else []
+
     def write_meta(self, cfg: Config, resumed: bool) -> None:
         meta = {}
         if self.run.exists():
