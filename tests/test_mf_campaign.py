@@ -4,6 +4,7 @@ SIGKILL equal to an uninterrupted run, the report, the stop rule, bad [fidelity]
 
 import json
 import sys
+import time
 from dataclasses import replace
 from pathlib import Path
 
@@ -170,9 +171,11 @@ def test_a_run_resumes_with_its_cost_rule_changed(tmp_path):
     first = len(read_rows(out / "history.csv"))
     state = json.loads((out / "state.json").read_text())
     assert sorted(state["sittings"].values()) == [0] * first
-    # a state written before sittings were kept: they are read from the records
+    # a state written before sittings were kept: they are read from the records (each
+    # row's finished time against the sessions' starts, to the second)
     del state["sittings"]
     (out / "state.json").write_text(json.dumps(state))
+    time.sleep(1.1)
     cfg.write_text(command_config(fidelity="budget = 7\nprior_costs = [1, 10]\ncost = 'prior'\n"))
     optimize(cfg, out)
     rows = read_rows(out / "history.csv")
@@ -188,6 +191,28 @@ def test_a_run_resumes_with_its_cost_rule_changed(tmp_path):
     )
     r = CliRunner().invoke(main, ["optimize", str(cfg), "--out", str(out), "--quiet"])
     assert r.exit_code == 2 and "fidelity.levels" in r.output + r.stderr
+
+
+def test_a_campaign_over_two_sittings_counts_its_cost_per_sitting(tmp_path):
+    """The campaign's own accounting (result.json's cost) is what mf_costs computes
+    from the run's records."""
+    from spanbo.benchmarks.mf_costs import spent_by_rule
+
+    cfg = tmp_path / "c.toml"
+    out = tmp_path / "run"
+    # both levels take about the same wall time (the process dominates): the design of
+    # 5 + 3 costs about 8
+    cfg.write_text(command_config(fidelity="budget = 9\nprior_costs = [1, 10]\n"))
+    optimize(cfg, out)
+    cfg.write_text(command_config(fidelity="budget = 11\nprior_costs = [1, 10]\n"))
+    optimize(cfg, out)
+    res = json.loads((out / "result.json").read_text())
+    lines = spent_by_rule(out)
+    state = json.loads((out / "state.json").read_text())
+    assert sorted(ln["sitting"] for ln in lines) == sorted(state["sittings"].values())
+    assert {ln["sitting"] for ln in lines} == {0, 1}
+    assert lines[-1]["sittings"]["spent"] == pytest.approx(res["cost"], rel=1e-12)
+    assert lines[-1]["sittings"]["costs"] == pytest.approx(list(res["costs"].values()), rel=1e-12)
 
 
 def test_report_prints_levels_costs_and_the_top_level_optimum(tmp_path):
@@ -379,6 +404,22 @@ def test_measured_costs_are_mean_wall_times_and_priors_scaled_until_measured():
     assert level_costs(cfg, obs, walls) == (15.0, 300.0)
     prior = replace(cfg, fidelity=replace(cfg.fidelity, cost="prior"))
     assert level_costs(prior, obs, walls) == (1.0, 12.0)
+
+
+def test_sittings_are_read_from_the_records_of_an_older_state():
+    from spanbo.mf_campaign import sittings_of
+
+    sessions = [{"started": "2026-12-20T01:06:03+00:00"}, {"started": "2026-12-20T05:42:41+00:00"}]
+    rows = [
+        {"id": "0", "finished": "2026-12-20T01:07:51+00:00"},
+        {"id": "1", "finished": "2026-12-20T05:42:40+00:00"},
+        {"id": "2", "finished": "2026-12-20T05:42:41+00:00"},
+        {"id": "3", "finished": ""},  # a row rebuilt from the state
+        {"id": "4", "finished": "not a time"},
+        {"id": "5", "finished": "2026-12-21T00:00:00+00:00"},
+    ]
+    assert sittings_of(rows, sessions) == {0: 0, 1: 0, 2: 1, 3: 0, 4: 0, 5: 1}
+    assert sittings_of(rows, []) == dict.fromkeys(range(6), 0)
 
 
 def test_wall_times_compare_only_within_a_sitting():
