@@ -74,9 +74,9 @@ def test_a_run_keeps_to_its_budget_ends_at_the_top_and_repeats_for_a_seed():
     prob = ForresterMF()
     runs = []
     for _ in range(2):
-        opt = MultiFidelityOptimizer(prob.default_bounds, prob.costs, 7.0, seed=0)
+        opt = MultiFidelityOptimizer(prob.default_bounds, prob.costs, 9.0, seed=0)
         runs.append(_drive(opt, prob))
-        assert opt.spent <= 7.0 + 1e-9 and opt.spent > 7.0 - 1.0
+        assert opt.spent <= 9.0 + 1e-9 and opt.spent > 9.0 - 1.0
         assert runs[-1][-1][1] == 1  # the last evaluation is a top-level one,
         assert opt.s.done[-1].phase == "final"  # at the argmax of the top-level mean
         x, v = opt.recommend()
@@ -149,6 +149,32 @@ def test_the_level_rule_weighs_correlation_by_cost():
     equal.s, equal._cache = opt.s, None
     s = equal.level_scores(equal.model(), far)
     assert int(np.argmax(s)) == 2
+
+
+def test_lower_levels_do_not_take_the_place_of_the_last_top_level_evaluations():
+    """With 2.05 top-level evaluations left (MF_END_TOP = 2 of them fit), the lowest
+    level (0.01) still fits beside them and the middle one (0.1) does not; with 3.05
+    left both may be chosen, with exactly 2 neither, with 1.5 both again (0.5 is left
+    beside the one that fits) and with 1.05 the lowest alone."""
+    from spanbo.defaults import MF_END_TOP
+
+    prob = BraninMF()
+    opt = MultiFidelityOptimizer(prob.default_bounds, prob.costs, 20.0, seed=0)
+    while opt.s.issued_initial < len(opt.s.initial):
+        p = opt.ask()
+        opt.tell(p.id, prob.evaluate(dict(zip(prob.names, p.x, strict=True)), p.level).value)
+    mf, far = opt.model(), np.array([7.7, 13.3])
+    assert MF_END_TOP == 2
+    for left, allowed in (
+        (3.05, [0, 1, 2]),
+        (2.05, [0, 2]),
+        (2.0, [2]),
+        (1.5, [0, 1, 2]),
+        (1.05, [0, 2]),
+    ):
+        opt.budget = opt.committed + left
+        scores = opt.level_scores(mf, far)
+        assert [lev for lev, s in enumerate(scores) if s is not None] == allowed, left
 
 
 def test_multi_fidelity_finds_forrester_over_seeds():

@@ -209,6 +209,13 @@ MF_STOP_MIN_TOP_PER_DIM = 10.0
 # nothing is fitted after the last evaluation.
 MF_FINAL_SAME_TOL = 1e-9
 
+# The last top-level evaluations of a multi-fidelity run that no lower-level one may
+# take the place of (mf_loop.py): once no more than this many fit in what is left of
+# the budget, a lower level is chosen only where its cost fits beside them, so that the
+# run ends on them (the hedge's last top-level proposal and the argmax of the mean),
+# and not with the budget's last top-level evaluation spent on cheap ones.
+MF_END_TOP = 2
+
 # Progress of the evaluations in flight (progress.py): each writes its progress file
 # at most every PROGRESS_WRITE_S seconds; the driver reads them every PROGRESS_POLL_S
 # seconds for its bars and, when stderr is not a terminal (a batch job's log), prints

@@ -19,8 +19,10 @@ Iteration n = 1, 2, ... after a nested initial design:
 
 The budget is counted in top-level evaluations (a level-l evaluation costs
 cost_l / cost_top). A cheaper level is chosen only while a top-level evaluation still
-fits after it, so the run always ends on top-level evaluations; the run stops when a
-top-level evaluation no longer fits. The last top-level evaluation that fits (when
+fits after it, so the run always ends on top-level evaluations, and once no more than
+defaults.MF_END_TOP top-level evaluations fit, only while as many still fit after it:
+cheap evaluations do not take the place of the run's last top-level ones. The run
+stops when a top-level evaluation no longer fits. The last top-level evaluation that fits (when
 less than two are left and nothing is in flight) goes to the argmax of the top-level
 posterior mean over the box, the model's answer, unless that point is already
 evaluated at the top level, to within defaults.MF_FINAL_SAME_TOL in the unit box (then
@@ -54,7 +56,13 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from .acquisition import EI, Acquisition, default_portfolio
-from .defaults import MF_FINAL_SAME_TOL, MF_STOP_MIN_TOP_PER_DIM, PRESETS, SEED_METHOD
+from .defaults import (
+    MF_END_TOP,
+    MF_FINAL_SAME_TOL,
+    MF_STOP_MIN_TOP_PER_DIM,
+    PRESETS,
+    SEED_METHOD,
+)
 from .doe import optimal_lhs
 from .gp import GPSettings
 from .hedge import Hedge
@@ -292,15 +300,19 @@ class MultiFidelityOptimizer:
 
     def level_scores(self, mf: MultiFidelityGP, x: np.ndarray) -> list[float | None]:
         """corr(f_l(x), f_top(x)) (1 - sigma_l / sd_l(x)) cost_top / cost_l for every
-        level that the budget allows and where x is not already evaluated or pending
-        (None for the others)."""
+        level that the budget allows (a lower one: a top-level evaluation still fits
+        after it, and as many as before once no more than MF_END_TOP fit) and where x
+        is not already evaluated or pending (None for the others)."""
         left = self.budget - self.committed
         tol = self.max_settings.duplicate_tol
+        top_left = math.floor((left + 1e-9) / self.costs[self.top])
         out: list[float | None] = []
         for lev in range(self.levels):
             need = self.costs[lev] + (0.0 if lev == self.top else self.costs[self.top])
             near = lev != self.top and self._near(lev, x, tol)
-            if need > left + 1e-9 or near or self.is_exhausted(lev):
+            after = math.floor((left - self.costs[lev] + 1e-9) / self.costs[self.top])
+            displaces = lev != self.top and top_left <= MF_END_TOP and after < top_left
+            if need > left + 1e-9 or near or displaces or self.is_exhausted(lev):
                 out.append(None)
                 continue
             corr = float(mf.correlation(x[None, :], lev)[0])
