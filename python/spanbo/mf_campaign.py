@@ -38,6 +38,7 @@ from datetime import datetime
 from pathlib import Path
 
 import numpy as np
+from scipy.sparse.csgraph import connected_components
 
 from .acquisition import portfolio
 from .campaign import Campaign, as_text, evaluation_row, show_line
@@ -111,20 +112,18 @@ def sitting_costs(
     cells = {key: (float(np.mean(w)), len(w)) for key, w in walls_at.items() if w}
     if not cells:
         return prior
-    # levels linked by a sitting in which both were measured (union-find over levels)
-    root = list(range(n))
-
-    def find(lev: int) -> int:
-        while root[lev] != lev:
-            lev = root[lev]
-        return lev
-
+    # the sets of levels linked by sittings in which both were measured
     by_sitting: dict[int, list[int]] = {}
     for s, lev in cells:
         by_sitting.setdefault(s, []).append(lev)
+    linked = np.eye(n)
     for levs in by_sitting.values():
-        for lev in levs[1:]:
-            root[find(lev)] = find(levs[0])
+        linked[np.ix_(levs, levs)] = 1.0
+    labels = connected_components(linked, directed=False)[1]
+
+    def find(lev: int) -> int:
+        return int(labels[lev])
+
     latest = max(by_sitting)
     ref = find(by_sitting[latest][0])
     cost: dict[int, float] = {}
