@@ -166,6 +166,14 @@ def sitting_costs(
     return tuple(out)
 
 
+def state_sittings(state: dict, rows: list[dict], sessions: list[dict]) -> dict[int, int]:
+    """Each finished evaluation's sitting: state.json's ``sittings``, or for a state
+    written before they were kept, read from the records (:func:`sittings_of`)."""
+    if "sittings" in state:
+        return {int(k): int(v) for k, v in state["sittings"].items()}
+    return sittings_of(rows, sessions)
+
+
 def sittings_of(rows: list[dict], sessions: list[dict]) -> dict[int, int]:
     """Each recorded evaluation's sitting from the records alone (for a state written
     before sittings were kept): the last session of run.json that started at or before
@@ -280,10 +288,7 @@ class MFCampaign:
             self.walls = {int(k): float(v) for k, v in state.get("walls", {}).items()}
             sessions = self.out.sessions()
             self.sitting = len(sessions)
-            if "sittings" in state:
-                self.sittings = {int(k): int(v) for k, v in state["sittings"].items()}
-            else:  # a state from before sittings were kept
-                self.sittings = sittings_of(rows, sessions)
+            self.sittings = state_sittings(state, rows, sessions)
         except (KeyError, TypeError, ValueError, IndexError) as e:
             raise ConfigError(f"{self.out.state}: damaged ({type(e).__name__}: {e})") from None
         by_id = {int(r["id"]): r for r in rows}

@@ -22,12 +22,13 @@ cost_l / cost_top). A cheaper level is chosen only while a top-level evaluation 
 fits after it, so the run always ends on top-level evaluations, and once no more than
 defaults.MF_END_TOP top-level evaluations fit, only while as many still fit after it:
 cheap evaluations do not take the place of the run's last top-level ones. The run
-stops when a top-level evaluation no longer fits. The last top-level evaluation that fits (when
-less than two are left and nothing is in flight) goes to the argmax of the top-level
-posterior mean over the box, the model's answer, unless that point is already
-evaluated at the top level, to within defaults.MF_FINAL_SAME_TOL in the unit box (then
-the hedge proposes as before); a point merely within the maximiser's duplicate_tol of
-an evaluated one is still taken, since no fit follows the last evaluation.
+stops when a top-level evaluation no longer fits. The last top-level evaluation that
+fits (when less than two are left and nothing is in flight) goes to the argmax of the
+top-level posterior mean over the box, the model's answer, unless that point is
+already evaluated at the top level, to within defaults.MF_FINAL_SAME_TOL in the unit
+box (then the hedge proposes as before); a point merely within the maximiser's
+duplicate_tol of an evaluated one is still taken, since no fit follows the last
+evaluation.
 
 Stop rule (``stop_tolerance`` t > 0, ``stop_rule``): D_l, the mean |y_l(x) - y_{l-1}(x)|
 over the points evaluated at both levels, is the change between two levels the run

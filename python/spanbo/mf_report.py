@@ -9,7 +9,7 @@ import json
 from pathlib import Path
 
 from .config import Config
-from .mf_campaign import level_costs, make_mf_optimizer, sittings_of, summarise
+from .mf_campaign import level_costs, make_mf_optimizer, state_sittings, summarise
 from .rundir import RunDir, checkpoints, in_flight_line
 
 
@@ -19,10 +19,7 @@ def optimizer_of(cfg: Config, state: dict, rows: list[dict], path: Path):
     opt = make_mf_optimizer(cfg)
     opt.load_state(state)
     walls = {int(k): float(v) for k, v in state.get("walls", {}).items()}
-    if "sittings" in state:
-        sittings = {int(k): int(v) for k, v in state["sittings"].items()}
-    else:  # a state from before sittings were kept
-        sittings = sittings_of(rows, RunDir(Path(path)).sessions())
+    sittings = state_sittings(state, rows, RunDir(Path(path)).sessions())
     opt.set_costs(level_costs(cfg, opt.s.observations, walls, sittings))
     return opt, walls
 

@@ -8,8 +8,7 @@ sitting (the index of its session in run.json), then the cost spent so far in
 top-level evaluations and the lower levels' costs relative to the top, pooled
 (``mf_campaign.level_costs`` without sittings, the rule before sittings were kept)
 and per sitting (``mf_campaign.sitting_costs``, today's rule), whatever the run's
-``fidelity.cost``. The sittings are state.json's, or for a state written before they
-were kept, read from the records (``mf_campaign.sittings_of``).
+``fidelity.cost``. The sittings are the run's (``mf_campaign.state_sittings``).
 """
 
 from __future__ import annotations
@@ -21,7 +20,7 @@ from pathlib import Path
 
 from spanbo.config import ConfigError
 from spanbo.history import as_float
-from spanbo.mf_campaign import level_costs, sittings_of
+from spanbo.mf_campaign import level_costs, state_sittings
 from spanbo.mf_loop import MFObservation
 from spanbo.rundir import RunDir, load_run
 
@@ -35,10 +34,7 @@ def spent_by_rule(path: Path) -> list[dict]:
         raise ConfigError(f"{path}: not a multi-fidelity run")
     cfg = replace(cfg, fidelity=replace(cfg.fidelity, cost="measured"))
     levels = list(cfg.fidelity.levels)
-    if "sittings" in state:
-        sittings = {int(k): int(v) for k, v in state["sittings"].items()}
-    else:
-        sittings = sittings_of(rows, RunDir(Path(path)).sessions())
+    sittings = state_sittings(state, rows, RunDir(Path(path)).sessions())
     walls = {int(k): float(v) for k, v in state.get("walls", {}).items()}
     obs: list[MFObservation] = []
     out = []
