@@ -119,17 +119,13 @@ def sitting_costs(
     linked = np.eye(n)
     for levs in by_sitting.values():
         linked[np.ix_(levs, levs)] = 1.0
-    labels = connected_components(linked, directed=False)[1]
-
-    def find(lev: int) -> int:
-        return int(labels[lev])
-
+    group_of = connected_components(linked, directed=False)[1]
     latest = max(by_sitting)
-    ref = find(by_sitting[latest][0])
+    ref = group_of[by_sitting[latest][0]]
     cost: dict[int, float] = {}
-    for group in {find(lev) for _, lev in cells}:
-        levs = sorted({lev for _, lev in cells if find(lev) == group})
-        sits = sorted({s for s, lev in cells if find(lev) == group})
+    for group in {group_of[lev] for _, lev in cells}:
+        levs = sorted({lev for _, lev in cells if group_of[lev] == group})
+        sits = sorted({s for s, lev in cells if group_of[lev] == group})
         if len(sits) == 1:
             cost.update({lev: cells[sits[0], lev][0] for lev in levs})
             continue
@@ -137,7 +133,7 @@ def sitting_costs(
         cols = levs + [("a", s) for s in sits if s != gauge]
         rows, rhs, wts = [], [], []
         for (s, lev), (mean, count) in cells.items():
-            if find(lev) != group:
+            if group_of[lev] != group:
                 continue
             row = np.zeros(len(cols))
             row[cols.index(lev)] = 1.0
@@ -151,7 +147,7 @@ def sitting_costs(
         cost.update({lev: math.exp(float(sol[i])) for i, lev in enumerate(levs)})
 
     def per_unit(group: int) -> float:
-        levs = [lev for lev in cost if find(lev) == group]
+        levs = [lev for lev in cost if group_of[lev] == group]
         return sum(cost[lev] for lev in levs) / sum(prior[lev] for lev in levs)
 
     unit = per_unit(ref)
@@ -159,10 +155,10 @@ def sitting_costs(
     for lev in range(n):
         if lev not in cost:
             out.append(prior[lev] * unit)
-        elif find(lev) == ref:
+        elif group_of[lev] == ref:
             out.append(cost[lev])
         else:
-            out.append(cost[lev] * unit / per_unit(find(lev)))
+            out.append(cost[lev] * unit / per_unit(group_of[lev]))
     return tuple(out)
 
 
